@@ -1,0 +1,180 @@
+"""The fixed-rate loop: absolute deadlines, sleep-then-spin wake-up, overruns counted and skipped.
+
+Like ros2_control's controller manager: each cycle calls `cycle(now, period)` (read -> update ->
+write, owned by the caller), then sleeps to the next absolute deadline. A cycle that ends past
+one or more deadlines counts an overrun and skips the missed cycles rather than bursting to
+catch up. `LoopStats` keeps lateness and work time of recent cycles for distributions.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import threading
+import time
+from array import array
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from sea_daemon.runtime.clock import Clock
+
+CycleFn = Callable[[float, float], None]
+
+
+@dataclass(frozen=True, slots=True)
+class Distribution:
+    """Percentiles of a series in microseconds."""
+
+    p50_us: float
+    p99_us: float
+    p999_us: float
+    max_us: float
+    count: int
+
+
+class LoopStats:
+    """Ring buffers of per-cycle lateness and work time plus overrun/miss counters."""
+
+    __slots__ = (
+        "consecutive_overruns",
+        "cycles",
+        "index",
+        "last_lateness",
+        "last_work",
+        "lateness",
+        "missed",
+        "overruns",
+        "size",
+        "work",
+    )
+
+    def __init__(self, size: int = 65_536) -> None:
+        self.size = size
+        self.lateness = array("d", bytes(8 * size))
+        self.work = array("d", bytes(8 * size))
+        self.index = 0
+        self.cycles = 0
+        self.overruns = 0
+        self.missed = 0
+        self.consecutive_overruns = 0
+        self.last_lateness = 0.0
+        self.last_work = 0.0
+
+    def record(self, lateness: float, work: float) -> None:
+        """Store one cycle's wake-up lateness and work time [s]."""
+        i = self.index
+        self.lateness[i] = lateness
+        self.work[i] = work
+        self.index = (i + 1) % self.size
+        self.cycles += 1
+        self.last_lateness = lateness
+        self.last_work = work
+
+    def _series(self, which: array[float]) -> list[float]:
+        n = min(self.cycles, self.size)
+        return list(which[:n]) if self.cycles <= self.size else list(which)
+
+    @staticmethod
+    def _dist(values: list[float]) -> Distribution:
+        if not values:
+            return Distribution(0.0, 0.0, 0.0, 0.0, 0)
+        s = sorted(values)
+        n = len(s)
+
+        def q(p: float) -> float:
+            return s[min(n - 1, int(math.ceil(p * n)) - 1)] * 1e6
+
+        return Distribution(q(0.5), q(0.99), q(0.999), s[-1] * 1e6, n)
+
+    def lateness_dist(self) -> Distribution:
+        """Wake-up lateness distribution of the recent cycles."""
+        return self._dist(self._series(self.lateness))
+
+    def work_dist(self) -> Distribution:
+        """Work-time (read+update+write) distribution of the recent cycles."""
+        return self._dist(self._series(self.work))
+
+    @property
+    def miss_rate(self) -> float:
+        """Fraction of deadlines missed (skipped cycles over cycles due)."""
+        due = self.cycles + self.missed
+        return self.missed / due if due else 0.0
+
+
+class FixedRateLoop:
+    """Runs `cycle(now, period)` at `rate_hz` on `clock` until `stop` is set."""
+
+    def __init__(
+        self,
+        cycle: CycleFn,
+        rate_hz: float,
+        clock: Clock,
+        spin_s: float = 200e-6,
+        stats: LoopStats | None = None,
+        disable_gc: bool = True,
+    ) -> None:
+        self.cycle = cycle
+        self.period = 1.0 / rate_hz
+        self.clock = clock
+        self.spin_s = spin_s
+        self.stats = stats or LoopStats()
+        self.disable_gc = disable_gc
+
+    def run(self, stop: threading.Event, max_cycles: int | None = None) -> None:
+        """The loop proper; returns when `stop` is set or after `max_cycles`."""
+        clock = self.clock
+        period = self.period
+        stats = self.stats
+        cycle = self.cycle
+        wait = self._wait
+        gc_was = gc.isenabled()
+        if self.disable_gc:
+            gc.disable()
+        try:
+            deadline = clock.now()
+            n = 0
+            while not stop.is_set():
+                wait(deadline)
+                start = clock.now()
+                cycle(deadline, period)
+                end = clock.now()
+                stats.record(start - deadline, end - start)
+                n += 1
+                if max_cycles is not None and n >= max_cycles:
+                    break
+                deadline += period
+                if end > deadline:
+                    # overrun: skip every deadline already passed, never burst to catch up
+                    skipped = int((end - deadline) // period) + 1
+                    stats.overruns += 1
+                    stats.missed += skipped
+                    stats.consecutive_overruns += 1
+                    deadline += skipped * period
+                else:
+                    stats.consecutive_overruns = 0
+        finally:
+            if self.disable_gc and gc_was:
+                gc.enable()
+
+    def _wait(self, deadline: float) -> None:
+        """Sleep to `spin_s` before the deadline, then spin (sleep only on a simulated clock)."""
+        clock = self.clock
+        remaining = deadline - clock.now()
+        if remaining <= 0:
+            return
+        if self.spin_s <= 0 or not _is_real(clock):
+            clock.sleep_until(deadline)
+            return
+        coarse = remaining - self.spin_s
+        if coarse > 0:
+            time.sleep(coarse)
+        now_ns = time.monotonic_ns
+        target = int(deadline * 1e9)
+        while now_ns() < target:
+            pass
+
+
+def _is_real(clock: Clock) -> bool:
+    from sea_daemon.runtime.clock import MonotonicClock
+
+    return isinstance(clock, MonotonicClock)

@@ -1,0 +1,219 @@
+"""The daemon process: ordered start, the real-time loop, the API, and reverse stop in `finally`.
+
+Start: config (given) -> bus -> devices (configure: boards answer, versions checked) -> loop ->
+API -> readiness (systemd NOTIFY_SOCKET). Stop, in reverse, always: the API closes, the drive is
+commanded to zero torque and disabled (ESTOP on the bus when the stop is a trip or a signal),
+the loop ends, the bus closes. With `sim=True` the simulated SEA runs in the same process on a
+python-can `virtual` bus, in its own thread (it shares the GIL with the loop: say so in
+benchmarks).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import signal
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+
+from sea_daemon.canbus import CanBus
+from sea_daemon.config import Config
+from sea_daemon.devices.actuator import Lifecycle
+from sea_daemon.errors import DeviceError, SeaError
+from sea_daemon.protocol.codec import Codec, load_codec
+from sea_daemon.runtime.clock import MonotonicClock
+from sea_daemon.runtime.loop import FixedRateLoop, LoopStats
+from sea_daemon.runtime.rt import RealtimeReport, apply_realtime
+from sea_daemon.service.api import ApiServer
+from sea_daemon.service.engine import Engine
+from sea_daemon.service.recorder import CanRing
+
+log = logging.getLogger(__name__)
+
+CONFIGURE_WAIT_S = 3.0
+
+
+def codec_for(cfg: Config) -> Codec:
+    """The DBC codec with this config's node ids."""
+    ids = cfg.bus.node_ids
+    return load_codec(
+        node_ids={"HOST": ids.host, "DRIVE": ids.drive, "SPRING": ids.spring, "TSENSOR": ids.tsensor}
+    )
+
+
+def sd_notify(state: str) -> bool:
+    """Tell systemd (Type=notify) about `state` when NOTIFY_SOCKET is set; True if sent."""
+    addr = os.environ.get("NOTIFY_SOCKET")
+    if not addr:
+        return False
+    if addr.startswith("@"):
+        addr = "\0" + addr[1:]
+    with contextlib.suppress(OSError), socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as s:
+        s.connect(addr)
+        s.sendall(state.encode())
+        return True
+    return False
+
+
+@dataclass
+class Daemon:
+    """Everything the daemon started, so `stop` can take it down in reverse order."""
+
+    cfg: Config
+    interface: str
+    channel: str
+    sim: bool = False
+    socket_path: str | None = None
+    rate_hz: float | None = None
+    calibration_id: str = ""
+    engine: Engine | None = None
+    api: ApiServer | None = None
+    bus: CanBus | None = None
+    loop: FixedRateLoop | None = None
+    rt_report: RealtimeReport | None = None
+    stop_event: threading.Event = field(default_factory=threading.Event)
+    shutdown: threading.Event = field(default_factory=threading.Event)
+    _loop_thread: threading.Thread | None = None
+    _sim_thread: threading.Thread | None = None
+    _sim_stop: threading.Event = field(default_factory=threading.Event)
+    _sim_bus: Any = None
+    _loop_error: BaseException | None = None
+
+    def start(self) -> None:
+        """Ordered start; raises a SeaError subclass (with its exit code) on failure."""
+        cfg = self.cfg
+        codec = codec_for(cfg)
+        if self.sim:
+            self._start_sim(codec)
+        self.bus = CanBus(
+            self.interface,
+            self.channel,
+            cfg.bus.bitrate,
+            receive_buffer_bytes=cfg.bus.receive_buffer_bytes,
+        )
+        engine = Engine(cfg, codec, self.bus, self.rate_hz)
+        self.engine = engine
+        can_ring = CanRing(4096)
+        engine.on_frames = can_ring.push
+        stats = LoopStats()
+        engine.loop_stats = stats
+
+        def cycle(now: float, period: float) -> None:
+            engine.lateness = stats.last_lateness
+            engine.work = stats.last_work
+            engine.consecutive_overruns = stats.consecutive_overruns
+            engine.cycle(now, period)
+
+        rt = cfg.loop.realtime
+        self.loop = FixedRateLoop(
+            cycle, engine.rate_hz, MonotonicClock(), spin_s=rt.spin_us * 1e-6, stats=stats
+        )
+        self._loop_thread = threading.Thread(target=self._run_loop, name="sea-loop", daemon=True)
+        self._loop_thread.start()
+        engine.submit(engine.actuator.configure, timeout=2.0)
+        deadline = time.monotonic() + CONFIGURE_WAIT_S
+        while engine.actuator.state is Lifecycle.CONFIGURING and time.monotonic() < deadline:
+            time.sleep(0.01)
+        if engine.actuator.state is not Lifecycle.INACTIVE:
+            raise DeviceError(f"boards not ready: {engine.actuator.error or engine.actuator.state.value}")
+        self.api = ApiServer(engine, cfg, self.socket_path, can_ring, self.calibration_id)
+        self.api.start()
+        sd_notify("READY=1")
+        log.info(
+            "daemon ready: %s:%s at %.0f Hz, estimator %s, API %s",
+            self.interface,
+            self.channel,
+            engine.rate_hz,
+            cfg.control.estimator,
+            self.api.path,
+        )
+
+    def _start_sim(self, codec: Codec) -> None:
+        from sea_daemon.sim.bench import SimulatedSea
+        from sea_daemon.sim.runner import run_realtime
+
+        self._sim_bus = can.Bus(interface="virtual", channel=self.channel, ignore_config=True)
+        sim = SimulatedSea(self.cfg, self._sim_bus, codec, None, start_time=MonotonicClock().now())
+        self._sim_thread = threading.Thread(
+            target=run_realtime,
+            args=(sim, MonotonicClock(), self._sim_stop),
+            name="sea-sim",
+            daemon=True,
+        )
+        self._sim_thread.start()
+
+    def _run_loop(self) -> None:
+        assert self.loop is not None
+        try:
+            self.rt_report = apply_realtime(self.cfg.loop.realtime)
+            self.loop.run(self.stop_event)
+        except BaseException as exc:  # noqa: BLE001 - reported by stop(); the drive's watchdog holds
+            self._loop_error = exc
+            log.exception("control loop died")
+            self.shutdown.set()
+
+    def wait(self, duration: float | None = None) -> None:
+        """Block until a signal, a loop failure or `duration` seconds."""
+        self.shutdown.wait(duration)
+
+    def stop(self, estop: bool = False) -> None:
+        """Reverse stop: API, then zero torque + disable (+ ESTOP), loop, bus, simulator."""
+        if self.api is not None:
+            self.api.stop()
+            self.api = None
+        engine = self.engine
+        loop_alive = self._loop_thread is not None and self._loop_thread.is_alive()
+        if engine is not None and loop_alive:
+            with contextlib.suppress(Exception):
+                engine.submit(engine.do_estop if estop else engine.do_disable, timeout=0.5)
+                # a few cycles so the disabling commands reach the drive
+                time.sleep(max(0.01, 5.0 / engine.rate_hz))
+        elif engine is not None and self.bus is not None:
+            # the loop is gone: send the safe command ourselves
+            with contextlib.suppress(Exception):
+                engine.actuator.deactivate("shutdown")
+                for fid, data in engine.actuator.outgoing(0.0):
+                    self.bus.send(fid, data)
+                fid, data = engine.actuator.estop_frame(3)
+                self.bus.send(fid, data)
+        self.stop_event.set()
+        if self._loop_thread is not None:
+            self._loop_thread.join(timeout=2.0)
+        if self.bus is not None:
+            self.bus.close()
+        self._sim_stop.set()
+        if self._sim_thread is not None:
+            self._sim_thread.join(timeout=2.0)
+        if self._sim_bus is not None:
+            with contextlib.suppress(Exception):
+                self._sim_bus.shutdown()
+        log.info("daemon stopped")
+
+
+def run_daemon(daemon: Daemon, duration: float | None = None) -> int:
+    """Run until SIGINT/SIGTERM (or `duration`); always stop in reverse order. Returns exit code."""
+    got_signal: list[int] = []
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        got_signal.append(signum)
+        daemon.shutdown.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        daemon.start()
+        daemon.wait(duration)
+        return 1 if daemon._loop_error else 0
+    except SeaError as exc:
+        log.error("%s", exc)
+        return exc.exit_code
+    finally:
+        # a signal is an e-stop: zero torque, disable, ESTOP frame, then exit
+        daemon.stop(estop=bool(got_signal))
+        for s, handler in previous.items():
+            signal.signal(s, handler)

@@ -1,0 +1,491 @@
+"""The per-cycle engine: read -> update -> write for one actuator, the daemon's hot path.
+
+`Engine.cycle(now, period)` drains the bus and dispatches frames to the board drivers, steps
+the actuator lifecycle, applies queued client requests, picks the reference (profile, manual
+command with its hold time, or zero), runs the pure control law and the safety supervisor,
+and sends DRIVE_CMD + SYNC. It owns no thread and reads no clock: the fixed-rate loop (real
+time) or a lockstep runner (simulated time) calls it. Client threads talk to it only through
+`submit`, a queue drained at the start of each cycle, so the loop never waits on a client.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import queue
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from sea_daemon.canbus import CanBus
+from sea_daemon.config import Config
+from sea_daemon.control.estimators import DfmParams
+from sea_daemon.control.filters import Discretization, hz_to_rad_s
+from sea_daemon.control.law import (
+    Estimator,
+    LawCoeffs,
+    LawInputs,
+    LawOutput,
+    LawParams,
+    LawState,
+    law_init,
+    law_step,
+    make_law,
+)
+from sea_daemon.control.model import SeaModel
+from sea_daemon.control.pd import PdParams
+from sea_daemon.control.safety import (
+    SafetyInputs,
+    SafetyLimits,
+    SafetyState,
+    TripReason,
+    clear,
+    safety_init,
+    safety_step,
+)
+from sea_daemon.devices.actuator import Actuator, Lifecycle
+from sea_daemon.errors import BusError
+from sea_daemon.protocol.codec import Codec
+from sea_daemon.protocol.messages import DriveState, EstopReason
+from sea_daemon.runtime.loop import LoopStats
+from sea_daemon.service.telemetry import TelemetryRing
+
+log = logging.getLogger(__name__)
+
+ESTIMATORS = {"dfm": Estimator.DFM, "tfob": Estimator.TFOB, "kalman": Estimator.KALMAN}
+LIFECYCLE_INDEX = {state: i for i, state in enumerate(Lifecycle)}
+MAX_REQUESTS_PER_CYCLE = 16
+
+
+def law_params(cfg: Config, rate_hz: float | None = None) -> LawParams:
+    """Map the config onto the control law's parameters (all output side)."""
+    a, c, lim = cfg.actuator, cfg.control, cfg.limits
+    model = SeaModel(
+        J_m_motor=a.motor_inertia_motor,
+        B_m_motor=a.motor_damping_motor,
+        gear_ratio=a.gear_ratio,
+        K_s=a.spring_stiffness,
+        J_l=a.load_inertia,
+        B_l=a.load_damping,
+    )
+    tau_d = 1.0 / hz_to_rad_s(c.derivative_filter_hz) if c.derivative_filter_hz > 0 else 0.0
+    vel_tau = 1.0 / hz_to_rad_s(c.velocity_filter_hz) if c.velocity_filter_hz > 0 else 0.0
+    return LawParams(
+        model=model,
+        dt=1.0 / (rate_hz or cfg.loop.rate_hz),
+        estimator=ESTIMATORS[c.estimator],
+        omega_q=hz_to_rad_s(c.omega_q_hz),
+        discretization=Discretization(c.q_discretization),
+        pd=PdParams(
+            kp=c.kp,
+            kd=c.kd,
+            tau_d=tau_d,
+            ki=c.ki,
+            tau_max=lim.torque_max,
+            feedforward=c.feedforward,
+        ),
+        velocity_tau=vel_tau,
+        dfm=DfmParams(K_s=a.spring_stiffness, offset=c.dfm_offset),
+        motor_counts_per_turn=float(a.motor_encoder_counts_per_turn),
+        spring_bits=a.spring_encoder_bits,
+        slew_rate=lim.torque_slew,
+    )
+
+
+#: The supervisor's command checks sit this far above the law's own saturation and slew
+#: limit, so they catch a law that misbehaves rather than every saturated cycle.
+SUPERVISOR_MARGIN = 1.1
+
+
+def safety_limits(cfg: Config, rate_hz: float) -> SafetyLimits:
+    """Map the config's limits onto the supervisor's (ages: drive, spring, torque sensor)."""
+    lim = cfg.limits
+    return SafetyLimits(
+        dt=1.0 / rate_hz,
+        tau_cmd_max=lim.torque_max * SUPERVISOR_MARGIN,
+        slew_max=lim.torque_slew * SUPERVISOR_MARGIN,
+        theta_s_max=lim.deflection_max,
+        omega_max=lim.motor_velocity_max_motor / cfg.actuator.gear_ratio,
+        theta_out_min=lim.output_position_min,
+        theta_out_max=lim.output_position_max,
+        current_max=lim.drive_current_max,
+        age_max=(lim.sample_age_max,) * 3,
+        seq_stuck_cycles=lim.stuck_counter_cycles,
+        dfm_sensor_max=lim.sensor_disagreement_max,
+        estimate_sensor_max=lim.sensor_disagreement_max,
+        overrun_max=lim.overrun_consecutive_max,
+        command_timeout=math.inf,
+    )
+
+
+@dataclass(slots=True)
+class Request:
+    """A client request for the engine, answered at the start of the next cycle."""
+
+    action: Callable[[float], Any]
+    done: threading.Event = dataclasses.field(default_factory=threading.Event)
+    result: Any = None
+    error: BaseException | None = None
+
+
+class Engine:
+    """One actuator's read -> update -> write cycle, with its law, supervisor and telemetry."""
+
+    def __init__(self, cfg: Config, codec: Codec, bus: CanBus, rate_hz: float | None = None) -> None:
+        self.cfg = cfg
+        self.codec = codec
+        self.bus = bus
+        self.rate_hz = rate_hz or cfg.loop.rate_hz
+        self.period = 1.0 / self.rate_hz
+        self.actuator = Actuator(cfg, codec)
+        self.coeffs: LawCoeffs = make_law(law_params(cfg, self.rate_hz))
+        self.law_state: LawState | None = None
+        self.limits = safety_limits(cfg, self.rate_hz)
+        self.safety: SafetyState = safety_init(3)
+        self.safety_inputs: SafetyInputs | None = None
+        self.trip_time = 0.0
+        self.trip_detail = ""
+        self.telemetry = TelemetryRing(cfg.loop.telemetry_ring)
+        self.requests: queue.SimpleQueue[Request] = queue.SimpleQueue()
+        self.cycle_count = 0
+        self.now = 0.0
+        self.last_output: LawOutput | None = None
+        # reference sources
+        self.manual_torque = 0.0
+        self.manual_until = -math.inf
+        self.profile_name = ""
+        self.profile_ref: list[float] = []
+        self.profile_start = -1
+        self.profiles_done = 0
+        self.profile_done_event = threading.Event()
+        # loop health, filled in by the loop or lockstep runner
+        self.lateness = 0.0
+        self.work = 0.0
+        self.consecutive_overruns = 0
+        self.bus_error = ""
+        self.send_errors = 0
+        self._clear_fault_pulse = 0
+        self._estop_pending = False
+        self._tau_cmd_prev = 0.0
+        self.bus_off = False
+        self.events: list[tuple[float, str]] = []
+        self.loop_stats: LoopStats | None = None
+        self.on_frames: Callable[[list[Any], list[tuple[int, bytes]], float], None] | None = None
+
+    # -- client side (any thread) --------------------------------------------------------------
+
+    def submit(self, action: Callable[[float], Any], timeout: float | None = 1.0) -> Any:
+        """Run `action(now)` inside the next cycle and return its result (or raise its error)."""
+        req = Request(action)
+        self.requests.put(req)
+        if timeout is None:
+            return None
+        if not req.done.wait(timeout):
+            raise TimeoutError("the control loop did not answer in time")
+        if req.error is not None:
+            raise req.error
+        return req.result
+
+    # -- the cycle -----------------------------------------------------------------------------
+
+    def cycle(self, now: float, period: float) -> None:
+        """One control cycle at time `now` [s]: read, update, write, record."""
+        self.now = now
+        act = self.actuator
+        frames_in: list[Any] = []
+        # read
+        try:
+            frames_in = self.bus.drain()
+        except BusError as exc:
+            self.bus_error = str(exc)
+        act.ingest(frames_in, now)
+        act.step(now)
+        if act.estop_received is not None:
+            self._latch(TripReason.ESTOP, now, "ESTOP frame received on the bus")
+            act.estop_received = None
+        self._serve_requests(now)
+        # update
+        tau_ref, profile_cycle = self._reference(now)
+        drive = act.drive
+        spring = act.spring
+        tsensor = act.tsensor
+        theta_m = drive.theta_m
+        theta_s = spring.deflection
+        tau_sensor = tsensor.torque if tsensor.present else math.nan
+        if self.law_state is None:
+            self.law_state = law_init(self.coeffs, now, theta_m, theta_s)
+        active = act.state is Lifecycle.ACTIVE and self.safety.latched is None
+        if not active:
+            tau_ref = 0.0
+        state, out = law_step(
+            self.coeffs, self.law_state, LawInputs(now, theta_m, theta_s, tau_sensor, tau_ref)
+        )
+        tau_cmd = out.tau_m if active else 0.0
+        if not active:
+            state = state._replace(tau_m=0.0)
+        self.law_state = state
+        self.last_output = out
+        age_drive = drive.age(now)
+        age_spring = spring.age(now)
+        age_ts = tsensor.age(now) if tsensor.present else 0.0
+        nan = math.nan
+        x = SafetyInputs(
+            tau_cmd=tau_cmd,
+            tau_cmd_prev=self._tau_cmd_prev,
+            saturated=bool(out.flags & 1),
+            theta_s=theta_s,
+            omega_m=out.omega_m if out.omega_m == out.omega_m else 0.0,
+            theta_out=theta_m - theta_s,
+            current=drive.current_meas,
+            ages=(
+                drive.frame_age(now),
+                spring.frame_age(now),
+                tsensor.frame_age(now) if tsensor.present else nan,
+            ),
+            seqs=(drive.seq.last_seq, spring.seq.last_seq, tsensor.seq.last_seq),
+            drive_fault=drive.drive_state == DriveState.FAULT,
+            bus_error=bool(self.bus_error),
+            bus_off=self.bus_off,
+            tau_dfm=out.tau_dfm,
+            tau_hat=out.tau_hat,
+            tau_sensor=tau_sensor,
+            overrun=self.consecutive_overruns > 0,
+            command_age=0.0,
+        )
+        self.safety_inputs = x
+        was = self.safety.latched
+        if act.state in (Lifecycle.ACTIVE, Lifecycle.ACTIVATING) or was is not None:
+            self.safety, trip = safety_step(self.limits, self.safety, x)
+            if trip is not None and was is None:
+                self._on_trip(trip, now)
+                tau_cmd = 0.0
+                self.law_state = state._replace(tau_m=0.0)
+        self._tau_cmd_prev = tau_cmd
+        # write
+        clear = self._clear_fault_pulse > 0
+        if clear:
+            self._clear_fault_pulse -= 1
+        frames_out = act.outgoing(tau_cmd, clear_fault=clear)
+        if self._estop_pending:
+            frames_out.insert(0, act.estop_frame(int(EstopReason.HOST_TRIP)))
+            self._estop_pending = False
+        for fid, data in frames_out:
+            try:
+                self.bus.send(fid, data)
+            except BusError as exc:
+                self.send_errors += 1
+                self.bus_error = str(exc)
+                break
+        if self.on_frames is not None:
+            self.on_frames(frames_in, frames_out, now)
+        # record
+        self.telemetry.push(
+            (
+                now,
+                self.cycle_count,
+                tau_ref,
+                tau_cmd,
+                out.tau_hat,
+                out.tau_dfm,
+                out.tau_mdob,
+                out.tau_tfob,
+                out.tau_kalman,
+                tau_sensor,
+                theta_m,
+                theta_s,
+                out.omega_m,
+                self.lateness * 1e6,
+                self.work * 1e6,
+                age_drive * 1e6,
+                age_spring * 1e6,
+                age_ts * 1e6,
+                LIFECYCLE_INDEX[act.state],
+                drive.drive_state,
+                0 if self.safety.latched is None else int(self.safety.latched),
+                out.estimator,
+                out.flags,
+                profile_cycle,
+            )
+        )
+        self.cycle_count += 1
+
+    def _reference(self, now: float) -> tuple[float, int]:
+        """The torque reference [N m] of this cycle and the profile cycle index (-1: none)."""
+        if self.profile_start >= 0:
+            k = self.cycle_count - self.profile_start
+            ref = self.profile_ref
+            if k < len(ref):
+                return ref[k], k
+            self._end_profile(now, "finished")
+        if now < self.manual_until:
+            return self.manual_torque, -1
+        if self.manual_until > -math.inf:
+            self.manual_until = -math.inf
+            self.manual_torque = 0.0
+            self._event(now, "torque command expired: reference back to zero")
+        return 0.0, -1
+
+    def _serve_requests(self, now: float) -> None:
+        for _ in range(MAX_REQUESTS_PER_CYCLE):
+            try:
+                req = self.requests.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                req.result = req.action(now)
+            except Exception as exc:  # noqa: BLE001 - handed back to the requesting client
+                req.error = exc
+            req.done.set()
+
+    # -- state changes (called inside the cycle) -------------------------------------------------
+
+    def _event(self, now: float, text: str) -> None:
+        log.info("%s", text)
+        self.events.append((now, text))
+        if len(self.events) > 200:
+            del self.events[:100]
+
+    def _on_trip(self, reason: TripReason, now: float, text: str = "") -> None:
+        self.trip_time = now
+        self.trip_detail = text or _trip_text(reason, self)
+        self._enter_safe_state(now, f"trip {reason.name}: {self.trip_detail}")
+
+    def _latch(self, reason: TripReason, now: float, text: str) -> None:
+        if self.safety.latched is None:
+            self.safety = self.safety._replace(latched=reason)
+            self._on_trip(reason, now, text)
+
+    def _enter_safe_state(self, now: float, why: str) -> None:
+        """Zero torque, drop any profile or manual command, disable the drive."""
+        if self.profile_start >= 0:
+            self._end_profile(now, "aborted by a trip")
+        self.manual_until = -math.inf
+        self.manual_torque = 0.0
+        if self.actuator.state in (Lifecycle.ACTIVE, Lifecycle.ACTIVATING):
+            self.actuator.deactivate(why)
+            log.error("safe state: %s", why)
+            self.events.append((now, why))
+
+    def _end_profile(self, now: float, how: str) -> None:
+        self._event(now, f"profile {self.profile_name} {how}")
+        self.profile_start = -1
+        self.profile_ref = []
+        self.profiles_done += 1
+        self.profile_done_event.set()
+
+    # -- actions (run inside a cycle via submit, or directly in lockstep) ------------------------
+
+    def do_enable(self, now: float) -> str:
+        """Activate the actuator (enable handshake); refused while a trip is latched."""
+        if self.safety.latched is not None:
+            raise ValueError(f"trip {self.safety.latched.name} is latched: clear it first")
+        if self.actuator.state is Lifecycle.ERROR:
+            raise ValueError(f"actuator in error: {self.actuator.error}")
+        why = self.actuator.activate(now)
+        if why:
+            raise ValueError(why)
+        self.law_state = None  # restart the law from the current measurement: no bump
+        return "activating"
+
+    def do_disable(self, now: float) -> str:
+        """Zero torque and disable the drive."""
+        self._enter_safe_state(now, "disabled by request")
+        return "disabled"
+
+    def do_estop(self, now: float) -> str:
+        """Latch an E-stop trip, disable, and send ESTOP on the bus."""
+        self._estop_pending = True
+        self._latch(TripReason.ESTOP, now, "e-stop requested")
+        return "estop"
+
+    def do_clear(self, now: float) -> str:
+        """Clear a latched trip if its condition is gone; pulse ClearFault to the drive."""
+        self._clear_fault_pulse = 3
+        if self.safety.latched is None:
+            if self.actuator.state is Lifecycle.ERROR:
+                self.actuator.configure(now)
+            return "nothing to clear"
+        if self.safety.latched is TripReason.BUS_ERROR and self.bus.state != "ERROR":
+            self.bus_error = ""
+        x = self.safety_inputs
+        if x is not None:
+            x = x._replace(bus_error=bool(self.bus_error), drive_fault=False)
+            # the drive's own fault is cleared by the ClearFault pulse this very request sends
+            self.safety, why = clear(self.limits, self.safety, x)
+            if why is not None:
+                raise ValueError(f"cannot clear: condition {why.name} is still present")
+        if self.actuator.state is Lifecycle.ERROR:
+            self.actuator.configure(now)
+        self.trip_detail = ""
+        return "cleared"
+
+    def do_set_torque(self, value: float, hold: float) -> Callable[[float], str]:
+        """Build an action: hold `value` [N m] for `hold` [s], then zero."""
+
+        def action(now: float) -> str:
+            if self.profile_start >= 0:
+                raise ValueError(f"profile {self.profile_name} is running: stop it first")
+            self.manual_torque = value
+            self.manual_until = now + hold
+            return "ok"
+
+        return action
+
+    def do_run_profile(self, name: str, reference: list[float]) -> Callable[[float], str]:
+        """Build an action that starts a compiled profile at the next cycle."""
+
+        def action(now: float) -> str:
+            if self.actuator.state is not Lifecycle.ACTIVE:
+                raise ValueError(f"actuator is {self.actuator.state.value}: enable it first")
+            self.profile_name = name
+            self.profile_ref = reference
+            self.profile_start = self.cycle_count + 1
+            self.profile_done_event.clear()
+            self.manual_until = -math.inf
+            self._event(now, f"profile {name} started ({len(reference)} cycles)")
+            return "started"
+
+        return action
+
+    def do_stop_profile(self, now: float) -> str:
+        """Stop the running profile; the reference returns to zero."""
+        if self.profile_start < 0:
+            return "no profile running"
+        self._end_profile(now, "stopped")
+        return "stopped"
+
+    def reconfigure(self, **changes: Any) -> Callable[[float], str]:
+        """Build an action that changes law parameters bumplessly (estimator, omega_q, gains)."""
+
+        def action(now: float) -> str:
+            params = dataclasses.replace(self.coeffs.params, **changes)
+            self.coeffs = make_law(params, previous=self.coeffs)
+            return "ok"
+
+        return action
+
+
+def _trip_text(reason: TripReason, engine: Engine) -> str:
+    """A plain-language line for a trip, with the numbers that caused it."""
+    x = engine.safety_inputs
+    if x is None:
+        return reason.name
+    lim = engine.limits
+    texts = {
+        TripReason.SAMPLE_STALE: f"sensor sample ages {_ages(x.ages)} exceed {lim.age_max[0] * 1e3:.1f} ms",
+        TripReason.SEQUENCE_STUCK: f"a sequence counter repeated for {lim.seq_stuck_cycles} cycles (frozen sensor)",
+        TripReason.DRIVE_FAULT: f"drive reports fault code {engine.actuator.drive.fault_code}",
+        TripReason.BUS_ERROR: f"bus error: {engine.bus_error}",
+        TripReason.SPRING_DEFLECTION_LIMIT: f"|theta_s| = {abs(x.theta_s):.5f} rad > {lim.theta_s_max} rad",
+        TripReason.MOTOR_VELOCITY_LIMIT: f"|omega_m| = {abs(x.omega_m):.2f} rad/s > {lim.omega_max:.2f} rad/s",
+        TripReason.DFM_SENSOR_DISAGREE: f"DFM {x.tau_dfm:.2f} N m vs sensor {x.tau_sensor:.2f} N m",
+        TripReason.ESTIMATE_SENSOR_DISAGREE: f"estimate {x.tau_hat:.2f} N m vs sensor {x.tau_sensor:.2f} N m",
+        TripReason.LOOP_OVERRUNS: f"{lim.overrun_max} consecutive loop overruns",
+    }
+    return texts.get(reason, reason.name)
+
+
+def _ages(ages: tuple[float, ...]) -> str:
+    return "/".join("-" if a != a else ("never" if a == math.inf else f"{a * 1e3:.1f}ms") for a in ages)

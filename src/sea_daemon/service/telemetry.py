@@ -1,0 +1,107 @@
+"""Per-cycle telemetry: one tuple per control cycle in a fixed-size ring, read by cursors.
+
+The loop writes a tuple and bumps a counter (no lock, no allocation beyond the tuple); every
+reader (recorder, API subscribers, lockstep reports) keeps its own cursor and learns how many
+records it lost when it fell more than a ring behind. So a slow reader never blocks the loop
+and never grows a queue: its losses are counted instead.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+#: Columns of a telemetry record, in order. Torques [N m] and angles [rad] are output side.
+FIELDS: tuple[str, ...] = (
+    "t",  # control time [s]
+    "cycle",  # cycle number since start
+    "tau_ref",  # reference [N m]
+    "tau_cmd",  # motor torque command sent, output side [N m]
+    "tau_hat",  # estimate fed back [N m]
+    "tau_dfm",
+    "tau_mdob",
+    "tau_tfob",
+    "tau_kalman",
+    "tau_sensor",  # bench torque sensor [N m], nan when absent
+    "theta_m",  # motor angle, output side [rad]
+    "theta_s",  # spring deflection [rad]
+    "omega_m",  # motor velocity, output side [rad/s]
+    "lateness_us",
+    "work_us",
+    "age_drive_us",
+    "age_spring_us",
+    "age_tsensor_us",
+    "lifecycle",  # Lifecycle index
+    "drive_state",  # DriveState
+    "trip",  # TripReason code, 0 none
+    "estimator",  # Estimator code in use
+    "flags",  # LawFlag bits
+    "profile_cycle",  # cycle index within the running profile, -1 none
+)
+FIELD_INDEX = {name: i for i, name in enumerate(FIELDS)}
+
+
+class TelemetryRing:
+    """Fixed-size ring of records with a monotonically increasing write count."""
+
+    __slots__ = ("_buf", "count", "size")
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._buf: list[Any] = [None] * size
+        self.count = 0
+
+    def push(self, record: tuple[Any, ...]) -> None:
+        """Append one record (the loop's only call)."""
+        self._buf[self.count % self.size] = record
+        self.count += 1
+
+    def latest(self) -> tuple[Any, ...] | None:
+        """The newest record, or None before the first."""
+        if self.count == 0:
+            return None
+        rec: tuple[Any, ...] = self._buf[(self.count - 1) % self.size]
+        return rec
+
+    def cursor(self, from_now: bool = True) -> Cursor:
+        """A reader starting at the newest record (or at the oldest kept one)."""
+        start = self.count if from_now else max(0, self.count - self.size)
+        return Cursor(self, start)
+
+
+class Cursor:
+    """One reader's position in a ring, with its count of records lost to overwriting."""
+
+    __slots__ = ("lost", "position", "ring")
+
+    def __init__(self, ring: TelemetryRing, position: int) -> None:
+        self.ring = ring
+        self.position = position
+        self.lost = 0
+
+    def read(self, max_records: int = 1 << 30) -> list[tuple[Any, ...]]:
+        """Every record written since the last read (at most `max_records`)."""
+        ring = self.ring
+        end = ring.count
+        oldest = end - ring.size + 1  # the slot being written may be the oldest: skip it
+        if self.position < oldest:
+            self.lost += oldest - self.position
+            self.position = oldest
+        stop = min(end, self.position + max_records)
+        buf, size = ring._buf, ring.size
+        out = [buf[i % size] for i in range(self.position, stop)]
+        self.position = stop
+        return out
+
+    def skip_to_end(self) -> None:
+        """Jump to the newest record without reading (a reader that only wants new data)."""
+        self.position = self.ring.count
+
+    @property
+    def behind(self) -> int:
+        """Records written but not yet read."""
+        return self.ring.count - self.position
+
+
+def as_dict(record: tuple[Any, ...]) -> dict[str, Any]:
+    """A record as a name -> value mapping (for JSON)."""
+    return dict(zip(FIELDS, record, strict=True))
