@@ -38,6 +38,8 @@ from sea_daemon.service.telemetry import FIELDS, Cursor
 log = logging.getLogger(__name__)
 
 OUT_BUFFER_MAX = 1 << 20
+#: Telemetry is dropped (and counted) once this much output waits for a client to read it.
+TELEMETRY_BACKLOG_MAX = 64 << 10
 TELEMETRY_BATCH_MAX = 2000
 
 
@@ -468,7 +470,7 @@ class ApiServer:
             if not picked:
                 continue
             line = wire.encode_telemetry(picked, client.dropped)
-            if len(client.outbuf) + len(line) > OUT_BUFFER_MAX:
+            if len(client.outbuf) + len(line) > TELEMETRY_BACKLOG_MAX:
                 client.dropped += len(picked)  # the client is not reading: drop, never queue
                 continue
             self._send(client, line)

@@ -201,6 +201,7 @@ class Engine:
         except BusError as exc:
             self.bus_error = str(exc)
         act.ingest(frames_in, now)
+        armed = act.state in (Lifecycle.ACTIVE, Lifecycle.ACTIVATING)
         act.step(now)
         if act.estop_received is not None:
             self._latch(TripReason.ESTOP, now, "ESTOP frame received on the bus")
@@ -256,7 +257,7 @@ class Engine:
         )
         self.safety_inputs = x
         was = self.safety.latched
-        if act.state in (Lifecycle.ACTIVE, Lifecycle.ACTIVATING) or was is not None:
+        if armed or was is not None:
             self.safety, trip = safety_step(self.limits, self.safety, x)
             if trip is not None and was is None:
                 self._on_trip(trip, now)
