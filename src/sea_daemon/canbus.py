@@ -37,9 +37,7 @@ def error_check(what: str) -> Iterator[None]:
 
 def exact_filters(frame_ids: Iterable[int]) -> list[dict[str, Any]]:
     """python-can filter list that passes exactly these standard ids (kernel-side on SocketCAN)."""
-    return [
-        {"can_id": fid, "can_mask": STANDARD_ID_MASK, "extended": False} for fid in sorted(frame_ids)
-    ]
+    return [{"can_id": fid, "can_mask": STANDARD_ID_MASK, "extended": False} for fid in sorted(frame_ids)]
 
 
 class CanBus:
@@ -59,6 +57,7 @@ class CanBus:
         self.sent = 0
         self.received = 0
         self.error_frames = 0
+        self.raw: can.BusABC
         if raw is not None:  # an already-open python-can bus (e.g. the lockstep loopback bus)
             self.raw = raw
             return
@@ -68,7 +67,7 @@ class CanBus:
         if receive_ids is not None:
             kwargs["can_filters"] = exact_filters(receive_ids)
         with error_check(f"cannot open CAN bus {interface}:{channel}"):
-            self.raw: can.BusABC = can.Bus(interface=interface, channel=channel, **kwargs)
+            self.raw = can.Bus(interface=interface, channel=channel, **kwargs)
         if receive_buffer_bytes and interface == "socketcan":
             self._raise_receive_buffer(receive_buffer_bytes)
 

@@ -71,9 +71,9 @@ def cmd_daemon(args: argparse.Namespace) -> int:
 
 def cmd_sim(args: argparse.Namespace) -> int:
     """Run the simulated SEA's boards on a named bus until SIGINT/SIGTERM."""
-    from sea_daemon.sim.runner import serve
-
     import threading
+
+    from sea_daemon.sim.runner import serve
 
     cfg = _load_cfg(args)
     stop = threading.Event()
@@ -97,9 +97,7 @@ def cmd_status(args: argparse.Namespace) -> int:
         f"lifecycle [bold]{st['lifecycle']}[/]  drive {st['drive_state']}  "
         f"estimator {st['estimator']} (omega_Q {st['omega_q_hz']:.2f} Hz, Kp {st['kp']}, Kd {st['kd']})"
     )
-    console.print(
-        "trip: " + (f"[bold red]{trip}[/] {st['trip_detail']}" if trip else "[green]none[/]")
-    )
+    console.print("trip: " + (f"[bold red]{trip}[/] {st['trip_detail']}" if trip else "[green]none[/]"))
     if tel:
         console.print(
             f"tau_ref {tel['tau_ref']:+.3f}  tau_hat {tel['tau_hat']:+.3f}  "
@@ -164,10 +162,18 @@ def cmd_run(args: argparse.Namespace) -> int:
                 if done["done"] or st["profile"] is None:
                     break
         st = c.status()
-    result = {"profile": started["name"], "trip": st["trip"], "recording": started["recording"],
-              "last_recording": st.get("last_recording")}
-    _print(args, result, f"profile {started['name']} done; trip: {st['trip'] or 'none'}"
-           + (f"; recorded in {started['recording']['directory']}" if started["recording"] else ""))
+    result = {
+        "profile": started["name"],
+        "trip": st["trip"],
+        "recording": started["recording"],
+        "last_recording": st.get("last_recording"),
+    }
+    _print(
+        args,
+        result,
+        f"profile {started['name']} done; trip: {st['trip'] or 'none'}"
+        + (f"; recorded in {started['recording']['directory']}" if started["recording"] else ""),
+    )
     return 1 if st["trip"] else 0
 
 
@@ -255,18 +261,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add("config", cmd_config, "validate a config file, or print the schema")
     sp.add_argument("--schema", action="store_true", help="print every key with its unit and range")
     sp.add_argument("--json", action="store_true")
-    _optional_commands(add, client_args)
     return p
-
-
-def _optional_commands(add: Any, client_args: Any) -> None:
-    """Subcommands of later features, registered only where their modules exist."""
-    import importlib.util
-
-    if importlib.util.find_spec("sea_daemon.report") is not None:
-        from sea_daemon.report import add_report_command
-
-        add_report_command(add)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,10 +1,10 @@
 """Python client of the daemon's local API: what the CLI, the dashboard and users' scripts use.
 
-    from sea_daemon.client import Client
-    with Client() as sea:
-        sea.enable()
-        sea.set_torque(2.5, hold=1.0)
-        print(sea.status()["telemetry"]["tau_sensor"])
+from sea_daemon.client import Client
+with Client() as sea:
+    sea.enable()
+    sea.set_torque(2.5, hold=1.0)
+    print(sea.status()["telemetry"]["tau_sensor"])
 """
 
 from __future__ import annotations

@@ -74,9 +74,7 @@ class ActuatorConfig:
     """Nominal actuator parameters the controller uses (the paper's Table for the cPEA)."""
 
     id: str = spec("cpea-sim-01", "actuator identity; a calibration must name the same id")
-    motor_inertia_motor: float = spec(
-        6.25e-5, "J_m: rotor inertia, motor side", "kg m^2", lo=1e-9, hi=1.0
-    )
+    motor_inertia_motor: float = spec(6.25e-5, "J_m: rotor inertia, motor side", "kg m^2", lo=1e-9, hi=1.0)
     motor_damping_motor: float = spec(
         1.023e-4, "B_m: motor viscous damping, motor side", "N m s/rad", lo=0.0, hi=1.0
     )
@@ -101,9 +99,7 @@ class RealtimeConfig:
     cpu_affinity: tuple[int, ...] = spec([], "CPUs the loop thread may run on; empty: any")
     mlockall: bool = spec(True, "lock the process's memory (no page faults in the loop)")
     timer_slack_ns: int = spec(1, "prctl PR_SET_TIMERSLACK for the loop thread", "ns", lo=1)
-    spin_us: float = spec(
-        200.0, "sleep to this long before the deadline, then spin", "us", lo=0.0, hi=5000.0
-    )
+    spin_us: float = spec(200.0, "sleep to this long before the deadline, then spin", "us", lo=0.0, hi=5000.0)
     gc_freeze: bool = spec(True, "gc.freeze() at start and gc disabled inside the loop")
 
 
@@ -151,16 +147,12 @@ class LimitsConfig:
     torque_max: float = spec(20.0, "output-side motor torque command saturation", "N m", lo=0.0)
     torque_slew: float = spec(4000.0, "command slew-rate limit", "N m/s", lo=0.0)
     deflection_max: float = spec(0.006, "spring deflection trip", "rad", lo=0.0)
-    motor_velocity_max_motor: float = spec(
-        600.0, "motor velocity trip, motor side", "rad/s", lo=0.0
-    )
+    motor_velocity_max_motor: float = spec(600.0, "motor velocity trip, motor side", "rad/s", lo=0.0)
     output_position_min: float = spec(-3.2, "output position window, low", "rad")
     output_position_max: float = spec(3.2, "output position window, high", "rad")
     drive_current_max: float = spec(20.0, "drive phase current trip", "A", lo=0.0)
     sample_age_max: float = spec(0.005, "oldest acceptable sensor sample", "s", lo=0.0)
-    stuck_counter_cycles: int = spec(
-        5, "cycles a sequence counter may repeat before a trip", "cycles", lo=1
-    )
+    stuck_counter_cycles: int = spec(5, "cycles a sequence counter may repeat before a trip", "cycles", lo=1)
     sensor_disagreement_max: float = spec(
         4.0, "|estimate - torque sensor| trip (when the sensor is present)", "N m", lo=0.0
     )
@@ -189,9 +181,7 @@ class SimConfig:
 
     seed: int = spec(1, "random seed: same seed, same run")
     load: Literal["fixed", "free"] = spec("fixed", "output fixed through the torque sensor, or free")
-    physics_rate_hz: float = spec(
-        20_000.0, "physics integration rate", "Hz", lo=10_000.0, hi=1_000_000.0
-    )
+    physics_rate_hz: float = spec(20_000.0, "physics integration rate", "Hz", lo=10_000.0, hi=1_000_000.0)
     motor_inertia_motor: float = spec(6.25e-5, "true J_m, motor side", "kg m^2", lo=1e-9)
     motor_damping_motor: float = spec(1.023e-4, "true B_m, motor side", "N m s/rad", lo=0.0)
     gear_ratio: float = spec(100.0, "true gear ratio", "", lo=1.0)
@@ -234,9 +224,7 @@ class RecordingConfig:
     """Where and how runs are recorded."""
 
     directory: str = spec("runs", "recording directory; the API cannot write elsewhere")
-    buffer_cycles: int = spec(
-        200_000, "bounded buffer between loop and writer", "cycles", lo=1000
-    )
+    buffer_cycles: int = spec(200_000, "bounded buffer between loop and writer", "cycles", lo=1000)
     can_log_format: Literal["blf", "asc", "log", "none"] = spec(
         "log", "raw CAN log format (python-can writers); none: off"
     )
@@ -372,9 +360,7 @@ def _cross_checks(cfg: Config) -> list[str]:
         problems.append(f"bus.node_ids: node ids must be distinct, got {ids}")
     watchdog_s = cfg.drive.watchdog_ms / 1000.0
     if watchdog_s < 2.0 / cfg.loop.rate_hz:
-        problems.append(
-            f"drive.watchdog_ms: {cfg.drive.watchdog_ms} ms is shorter than two control periods"
-        )
+        problems.append(f"drive.watchdog_ms: {cfg.drive.watchdog_ms} ms is shorter than two control periods")
     nyquist = cfg.loop.rate_hz / 2.0
     if cfg.control.omega_q_hz >= nyquist:
         problems.append(f"control.omega_q_hz must be below the Nyquist rate {nyquist} Hz")

@@ -65,7 +65,9 @@ def run_demo(config: str | None, out: Path, as_json: bool, quick: bool = False) 
     """Run and report; returns 0 when the run behaved (no trips)."""
     console = Console()
     profile = _profile(quick)
-    path = config if config is not None else ("config/cpea.yaml" if Path("config/cpea.yaml").exists() else None)
+    path = (
+        config if config is not None else ("config/cpea.yaml" if Path("config/cpea.yaml").exists() else None)
+    )
     results: dict[str, dict[str, float]] = {}
     traces: dict[str, dict[str, np.ndarray[Any, Any]]] = {}
     t0 = time.perf_counter()

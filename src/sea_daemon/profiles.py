@@ -154,16 +154,16 @@ def _check_value(kind: str, value: Any, where: str, problems: list[str]) -> None
         if value not in ("linear", "log"):
             problems.append(f"{where}: expected 'linear' or 'log', got {value!r}")
     elif kind == "list":
-        ok = isinstance(value, list) and value and all(
-            isinstance(v, int | float) and not isinstance(v, bool) and v > 0 for v in value
+        ok = (
+            isinstance(value, list)
+            and value
+            and all(isinstance(v, int | float) and not isinstance(v, bool) and v > 0 for v in value)
         )
         if not ok:
             problems.append(f"{where}: expected a non-empty list of positive frequencies [Hz]")
 
 
-def profile_from_mapping(
-    data: Any, source: str = "<profile>", max_torque: float | None = None
-) -> Profile:
+def profile_from_mapping(data: Any, source: str = "<profile>", max_torque: float | None = None) -> Profile:
     """Validate a parsed profile, collecting every problem into one ConfigError."""
     problems: list[str] = []
     if not isinstance(data, Mapping):

@@ -85,9 +85,7 @@ def simulate(
         t = k * dt
         ts = K * th
         th_s = (
-            th
-            + offset_nm * math.tanh(ts / offset_width_nm) / K
-            + (theta_s_step(t) if theta_s_step else 0.0)
+            th + offset_nm * math.tanh(ts / offset_width_nm) / K + (theta_s_step(t) if theta_s_step else 0.0)
         )
         meas_m = round(th / q_m) * q_m
         meas_s = round(th_s / q_s) * q_s

@@ -108,11 +108,7 @@ def test_tfob_components_match_scipy_filters(method: Discretization) -> None:
         return signal.dlsim(sysd, u)[1][:, 0]
 
     tq = 1 / wq
-    ref = (
-        lsim([1.0], [tq, 1.0], tau)
-        - lsim([m.J_out, m.B_out], [tq, 1.0], w)
-        + lsim([tq, 0.0], [tq, 1.0], d)
-    )
+    ref = lsim([1.0], [tq, 1.0], tau) - lsim([m.J_out, m.B_out], [tq, 1.0], w) + lsim([tq, 0.0], [tq, 1.0], d)
     np.testing.assert_allclose(got, ref, rtol=1e-8, atol=1e-8)
 
 

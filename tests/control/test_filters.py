@@ -63,9 +63,7 @@ def test_complement_is_one_minus_q(method: Discretization) -> None:
     [(Discretization.TUSTIN, "bilinear"), (Discretization.ZOH, "zoh")],
 )
 @pytest.mark.parametrize("which", ["q", "one_minus_q", "q_js_b"])
-def test_step_matches_dlsim_of_continuous_tf(
-    method: Discretization, scipy_method: str, which: str
-) -> None:
+def test_step_matches_dlsim_of_continuous_tf(method: Discretization, scipy_method: str, which: str) -> None:
     if which == "q":
         num, den, c = [1.0], [TAU, 1.0], q_filter(TAU, DT, method)
     elif which == "one_minus_q":

@@ -105,8 +105,7 @@ def test_prediction_agrees_with_simulation(bench_recording: Recording) -> None:
     sim = []
     for f in freqs:
         errs = [
-            (offline_tfob(r, 2 * math.pi * f) - r["tau_true"])[r["t"] >= 1.0]
-            for r in bench_recording.runs
+            (offline_tfob(r, 2 * math.pi * f) - r["tau_true"])[r["t"] >= 1.0] for r in bench_recording.runs
         ]
         sim.append(float(np.sqrt(np.mean(np.concatenate(errs) ** 2))))
     rec = paper_bench(omega_q_grid=2 * math.pi * np.array(freqs), offset_width_nm=0.25)

@@ -52,7 +52,12 @@ def test_torque_command_is_held_then_zero() -> None:
 
 def test_tfob_removes_the_steady_state_error_that_dfm_keeps() -> None:
     step = profile_from_mapping(
-        {"segments": [{"type": "hold", "duration": 0.3}, {"type": "step", "duration": 1.5, "value": 6.0}]}
+        {
+            "segments": [
+                {"type": "hold", "duration": 0.3},
+                {"type": "step", "duration": 1.5, "value": 6.0},
+            ]
+        }
     )
     errors = {}
     for est in ("dfm", "tfob"):

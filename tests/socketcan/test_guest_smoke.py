@@ -88,9 +88,7 @@ def test_burst_is_delivered_complete_and_in_order(
     assert isinstance(rx, SocketcanBus)
     rcvbuf = rx.socket.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
     if rcvbuf < 2 * 1024 * 1024:
-        pytest.skip(
-            f"receive buffer {rcvbuf} B: raise net.core.rmem_default (the guest sets 8 MiB)"
-        )
+        pytest.skip(f"receive buffer {rcvbuf} B: raise net.core.rmem_default (the guest sets 8 MiB)")
     count = 1000
     for i in range(count):
         tx.send(can.Message(arbitration_id=0x200, data=struct.pack("<I", i), is_extended_id=False))

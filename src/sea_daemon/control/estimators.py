@@ -153,9 +153,7 @@ def mdob_init(tau_m: float = 0.0, omega_m: float = 0.0, B: float = 0.0) -> MdobS
     return MdobState(tau_m, tau_m, omega_m, B * omega_m)
 
 
-def mdob_step(
-    c: ObserverCoeffs, s: MdobState, tau_m: float, omega_m: float
-) -> tuple[MdobState, float]:
+def mdob_step(c: ObserverCoeffs, s: MdobState, tau_m: float, omega_m: float) -> tuple[MdobState, float]:
     """One mDOB sample: applied torque ``tau_m`` [Nm], velocity ``omega_m`` [rad/s] -> Nm."""
     q = c.q
     qm = c.qm
@@ -177,9 +175,7 @@ class TfobState(NamedTuple):
 
 def tfob_init(tau_dfm: float, omega_m: float = 0.0, B: float = 0.0) -> TfobState:
     """Seed so that mDOB = TFOB = ``tau_dfm`` [Nm]: as if the motor had balanced the spring."""
-    return TfobState(
-        tau_dfm + B * omega_m, tau_dfm + B * omega_m, omega_m, B * omega_m, tau_dfm, tau_dfm
-    )
+    return TfobState(tau_dfm + B * omega_m, tau_dfm + B * omega_m, omega_m, B * omega_m, tau_dfm, tau_dfm)
 
 
 def tfob_step(

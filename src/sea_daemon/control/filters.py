@@ -92,28 +92,20 @@ def discretize_first_order(
     if den[0] <= 0.0 or den[1] < 0.0:
         raise ValueError(f"denominator {den!r} must be a stable first-order polynomial")
     num_c = [num[1]] if num[0] == 0.0 else [num[0], num[1]]  # no leading zero for scipy
-    numd, dend, _ = signal.cont2discrete(
-        (num_c, list(den)), dt, method=_SCIPY_METHOD[Discretization(method)]
-    )
+    numd, dend, _ = signal.cont2discrete((num_c, list(den)), dt, method=_SCIPY_METHOD[Discretization(method)])
     nd = np.atleast_1d(np.squeeze(np.asarray(numd, dtype=np.float64)))
     dd = np.atleast_1d(np.asarray(dend, dtype=np.float64))
     nd = np.concatenate([np.zeros(2 - nd.size), nd]) if nd.size < 2 else nd[-2:]
     scale = float(dd[0])
-    return FirstOrderCoeffs(
-        b0=float(nd[0]) / scale, b1=float(nd[1]) / scale, a1=float(dd[1]) / scale
-    )
+    return FirstOrderCoeffs(b0=float(nd[0]) / scale, b1=float(nd[1]) / scale, a1=float(dd[1]) / scale)
 
 
-def q_filter(
-    tau_q: float, dt: float, method: Discretization = Discretization.TUSTIN
-) -> FirstOrderCoeffs:
+def q_filter(tau_q: float, dt: float, method: Discretization = Discretization.TUSTIN) -> FirstOrderCoeffs:
     """Q(s) = 1/(tau_Q s + 1), the DOB low-pass, ``tau_Q = 1/omega_Q`` [s]."""
     return discretize_first_order((0.0, 1.0), (tau_q, 1.0), dt, method)
 
 
-def q_complement(
-    tau_q: float, dt: float, method: Discretization = Discretization.TUSTIN
-) -> FirstOrderCoeffs:
+def q_complement(tau_q: float, dt: float, method: Discretization = Discretization.TUSTIN) -> FirstOrderCoeffs:
     """1 - Q(s) = tau_Q s/(tau_Q s + 1), the high-pass applied to the DFM in the TFOB."""
     return discretize_first_order((tau_q, 0.0), (tau_q, 1.0), dt, method)
 
@@ -178,9 +170,7 @@ def velocity_init(theta: float, t: float) -> VelocityState:
     return VelocityState(theta, t, 0.0, 0.0)
 
 
-def velocity_step(
-    c: VelocityCoeffs, s: VelocityState, t: float, theta: float
-) -> tuple[float, VelocityState]:
+def velocity_step(c: VelocityCoeffs, s: VelocityState, t: float, theta: float) -> tuple[float, VelocityState]:
     """Velocity [rad/s] from angle ``theta`` [rad] sampled at time ``t`` [s]."""
     h = t - s.t_prev
     if not (h >= c.dt_min):  # also catches NaN

@@ -183,9 +183,7 @@ def kalman_init(theta_m: float, tau_dfm: float, offset: float = 0.0) -> KalmanSt
     return KalmanState(theta_m, 0.0, tau_dfm - offset, offset)
 
 
-def kalman_step(
-    c: KalmanCoeffs, s: KalmanState, tau_m: float, theta_m: float, tau_dfm: float
-) -> KalmanState:
+def kalman_step(c: KalmanCoeffs, s: KalmanState, tau_m: float, theta_m: float, tau_dfm: float) -> KalmanState:
     """Predict with the torque ``tau_m`` [Nm] applied over the last interval, correct with the
     motor angle ``theta_m`` [rad] and ``tau_dfm`` [Nm] sampled now; ``.tau_s`` is the estimate.
     """

@@ -261,9 +261,7 @@ def law_step(c: LawCoeffs, s: LawState, inp: LawInputs) -> tuple[LawState, LawOu
     t, theta_m, theta_s, tau_sensor, tau_ref = inp
     if (t - t) + (theta_m - theta_m) + (theta_s - theta_s) + (tau_ref - tau_ref) != 0.0:
         nan = math.nan
-        return s, LawOutput(
-            s.tau_m, nan, nan, nan, nan, nan, nan, tau_sensor, nan, s.estimator, _INVALID
-        )
+        return s, LawOutput(s.tau_m, nan, nan, nan, nan, nan, nan, tau_sensor, nan, s.estimator, _INVALID)
     omega, vel = velocity_step(c.vel, s.vel, t, theta_m)
     tau_dfm = dfm(c.dfm, theta_s)
     applied = s.tau_m
@@ -326,7 +324,5 @@ def law_step(c: LawCoeffs, s: LawState, inp: LawInputs) -> tuple[LawState, LawOu
         flags |= _SLEW
     return (
         LawState(vel, obs, kf, ps, u, transfer, c.config_id, est, slew),
-        LawOutput(
-            u, tau_hat, tau_dfm, mdob, tfob, tau_kf, kf.offset, tau_sensor, omega, est, flags
-        ),
+        LawOutput(u, tau_hat, tau_dfm, mdob, tfob, tau_kf, kf.offset, tau_sensor, omega, est, flags),
     )

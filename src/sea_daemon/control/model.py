@@ -166,9 +166,7 @@ def pd_tf(kp: float, kd: float, tau_d: float = 0.0) -> tuple[Poly, Poly]:
     return _as_poly(np.polyadd(kp * _poly(tau_d, 1.0), _poly(kd, 0.0))), _poly(tau_d, 1.0)
 
 
-def motor_to_spring_torque(
-    model: SeaModel, *, fixed_output: bool = True
-) -> signal.TransferFunction:
+def motor_to_spring_torque(model: SeaModel, *, fixed_output: bool = True) -> signal.TransferFunction:
     """Open loop ``tau_s / tau_m = K_s P_m T_s / (1 + K_s P_m T_s)`` [-]."""
     nl, dl = loop_gain(model, fixed_output=fixed_output)
     return signal.TransferFunction(nl, np.polyadd(dl, nl))

@@ -189,9 +189,7 @@ def _update_counters(lim: SafetyLimits, s: SafetyState, x: SafetyInputs) -> Safe
     sensor = x.tau_sensor
     present = sensor == sensor
     dfm_bad = s.dfm_bad + 1 if present and not abs(x.tau_dfm - sensor) <= lim.dfm_sensor_max else 0
-    est_bad = (
-        s.est_bad + 1 if present and not abs(x.tau_hat - sensor) <= lim.estimate_sensor_max else 0
-    )
+    est_bad = s.est_bad + 1 if present and not abs(x.tau_hat - sensor) <= lim.estimate_sensor_max else 0
     return SafetyState(
         s.latched,
         tuple(seqs),
@@ -203,9 +201,7 @@ def _update_counters(lim: SafetyLimits, s: SafetyState, x: SafetyInputs) -> Safe
     )
 
 
-def safety_step(
-    lim: SafetyLimits, s: SafetyState, x: SafetyInputs
-) -> tuple[SafetyState, TripReason | None]:
+def safety_step(lim: SafetyLimits, s: SafetyState, x: SafetyInputs) -> tuple[SafetyState, TripReason | None]:
     """Update counters, check everything, latch the first trip; returns the latched reason."""
     s = _update_counters(lim, s, x)
     if s.latched is not None:
@@ -216,9 +212,7 @@ def safety_step(
     return s._replace(latched=reason), reason
 
 
-def clear(
-    lim: SafetyLimits, s: SafetyState, x: SafetyInputs
-) -> tuple[SafetyState, TripReason | None]:
+def clear(lim: SafetyLimits, s: SafetyState, x: SafetyInputs) -> tuple[SafetyState, TripReason | None]:
     """Try to clear a latched trip; refused (state unchanged, reason returned) while any
     condition is still active. Returns (state, None) when cleared or nothing was latched."""
     reason = active_condition(lim, s, x)

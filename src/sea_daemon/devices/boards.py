@@ -146,13 +146,12 @@ class MotorDrive:
     __slots__ = (
         "_cmd_seq",
         "_rad_per_count_out",
+        "active_limit",
+        "bus_voltage",
         "current_meas",
         "drive_state",
         "fault_code",
         "frame_stamp",
-        "active_limit",
-        "bus_voltage",
-        "temperature",
         "gear_ratio",
         "health",
         "mode",
@@ -160,6 +159,7 @@ class MotorDrive:
         "seq",
         "stamp",
         "status_stamp",
+        "temperature",
         "torque_constant_motor",
         "velocity_motor",
         "watchdog_ms",
@@ -238,6 +238,4 @@ class MotorDrive:
                 self._cmd_seq,
                 self.watchdog_ms,
             )
-        return DriveCmd(
-            tau_motor, 0.0, 0, int(enable), int(clear_fault), self._cmd_seq, self.watchdog_ms
-        )
+        return DriveCmd(tau_motor, 0.0, 0, int(enable), int(clear_fault), self._cmd_seq, self.watchdog_ms)

@@ -187,16 +187,7 @@ class Heartbeat(NamedTuple):
 
 
 Message = (
-    Estop
-    | Sync
-    | DriveCmd
-    | MotorFb
-    | SpringFb
-    | TorqueFb
-    | DriveStatus
-    | VersionReq
-    | Version
-    | Heartbeat
+    Estop | Sync | DriveCmd | MotorFb | SpringFb | TorqueFb | DriveStatus | VersionReq | Version | Heartbeat
 )
 
 #: DBC message name -> typed message. Types with a leading `node` field serve one DBC message

@@ -90,9 +90,7 @@ def apply_realtime(cfg: RealtimeConfig, thread_level: bool = True) -> RealtimeRe
     steps["switch_interval"] = "200us"
     failed = [k for k, v in steps.items() if v not in ("ok", "off", "200us")]
     if failed:
-        log.warning(
-            "real-time set-up incomplete (%s): running soft real-time", report.summary()
-        )
+        log.warning("real-time set-up incomplete (%s): running soft real-time", report.summary())
     else:
         log.info("real-time set-up: %s", report.summary())
     return report

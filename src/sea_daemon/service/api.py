@@ -251,7 +251,7 @@ class ApiServer:
         except (ValueError, TimeoutError) as exc:
             self.errors += 1
             return wire.encode_error(rid, "refused", str(exc))
-        except Exception as exc:  # noqa: BLE001 - a bug must not kill the server
+        except Exception as exc:
             self.errors += 1
             log.exception("API: internal error")
             return wire.encode_error(rid, "internal", f"{type(exc).__name__}: {exc}")
@@ -274,9 +274,14 @@ class ApiServer:
         if op == "set_torque":
             value, hold = args["value"], args["hold"]
             if abs(value) > lim.torque_max:
-                raise ApiError("out_of_range", f"|{value}| N m exceeds limits.torque_max {lim.torque_max} N m")
+                raise ApiError(
+                    "out_of_range", f"|{value}| N m exceeds limits.torque_max {lim.torque_max} N m"
+                )
             if hold > lim.command_hold_max:
-                raise ApiError("out_of_range", f"hold {hold} s exceeds limits.command_hold_max {lim.command_hold_max} s")
+                raise ApiError(
+                    "out_of_range",
+                    f"hold {hold} s exceeds limits.command_hold_max {lim.command_hold_max} s",
+                )
             return e.submit(e.do_set_torque(value, hold))
         if op == "run_profile":
             return self._run_profile(args)
@@ -291,7 +296,10 @@ class ApiServer:
             hz = args["hz"]
             nyquist = e.rate_hz / 2.0
             if hz >= 0.45 * e.rate_hz:
-                raise ApiError("out_of_range", f"omega_q {hz} Hz must stay below {0.45 * e.rate_hz:.0f} Hz (Nyquist {nyquist:.0f} Hz)")
+                raise ApiError(
+                    "out_of_range",
+                    f"omega_q {hz} Hz must stay below {0.45 * e.rate_hz:.0f} Hz (Nyquist {nyquist:.0f} Hz)",
+                )
             return e.submit(e.reconfigure(omega_q=2.0 * math.pi * hz))
         if op == "set_gains":
             if not args:
@@ -328,7 +336,12 @@ class ApiServer:
             if recording is not None:
                 self._record_stop()
             raise
-        return {"started": result, "name": profile.name, "duration": profile.duration, "recording": recording}
+        return {
+            "started": result,
+            "name": profile.name,
+            "duration": profile.duration,
+            "recording": recording,
+        }
 
     _record_for_profile = False
 
@@ -433,15 +446,30 @@ class ApiServer:
                 "stale_tsensor": act.tsensor.seq.repeats,
                 "last_error": act.counters.last_error,
             },
-            "bus": {"interface": e.bus.interface, "channel": e.bus.channel, "sent": e.bus.sent,
-                    "state": e.bus.state, "error": e.bus_error},
+            "bus": {
+                "interface": e.bus.interface,
+                "channel": e.bus.channel,
+                "sent": e.bus.sent,
+                "state": e.bus.state,
+                "error": e.bus_error,
+            },
             "api": {"clients": len(self.clients), "requests": self.requests, "errors": self.errors},
         }
         if stats is not None:
             lat, work = stats.lateness_dist(), stats.work_dist()
             out["loop"] = {
-                "lateness_us": {"p50": lat.p50_us, "p99": lat.p99_us, "p999": lat.p999_us, "max": lat.max_us},
-                "work_us": {"p50": work.p50_us, "p99": work.p99_us, "p999": work.p999_us, "max": work.max_us},
+                "lateness_us": {
+                    "p50": lat.p50_us,
+                    "p99": lat.p99_us,
+                    "p999": lat.p999_us,
+                    "max": lat.max_us,
+                },
+                "work_us": {
+                    "p50": work.p50_us,
+                    "p99": work.p99_us,
+                    "p999": work.p999_us,
+                    "max": work.max_us,
+                },
                 "overruns": stats.overruns,
                 "missed": stats.missed,
                 "miss_rate": stats.miss_rate,

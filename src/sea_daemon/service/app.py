@@ -43,7 +43,12 @@ def codec_for(cfg: Config) -> Codec:
     """The DBC codec with this config's node ids."""
     ids = cfg.bus.node_ids
     return load_codec(
-        node_ids={"HOST": ids.host, "DRIVE": ids.drive, "SPRING": ids.spring, "TSENSOR": ids.tsensor}
+        node_ids={
+            "HOST": ids.host,
+            "DRIVE": ids.drive,
+            "SPRING": ids.spring,
+            "TSENSOR": ids.tsensor,
+        }
     )
 
 
@@ -153,7 +158,7 @@ class Daemon:
         try:
             self.rt_report = apply_realtime(self.cfg.loop.realtime)
             self.loop.run(self.stop_event)
-        except BaseException as exc:  # noqa: BLE001 - reported by stop(); the drive's watchdog holds
+        except BaseException as exc:
             self._loop_error = exc
             log.exception("control loop died")
             self.shutdown.set()

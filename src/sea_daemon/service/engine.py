@@ -336,7 +336,7 @@ class Engine:
                 return
             try:
                 req.result = req.action(now)
-            except Exception as exc:  # noqa: BLE001 - handed back to the requesting client
+            except Exception as exc:
                 req.error = exc
             req.done.set()
 
@@ -476,11 +476,15 @@ def _trip_text(reason: TripReason, engine: Engine) -> str:
     lim = engine.limits
     texts = {
         TripReason.SAMPLE_STALE: f"sensor sample ages {_ages(x.ages)} exceed {lim.age_max[0] * 1e3:.1f} ms",
-        TripReason.SEQUENCE_STUCK: f"a sequence counter repeated for {lim.seq_stuck_cycles} cycles (frozen sensor)",
+        TripReason.SEQUENCE_STUCK: (
+            f"a sequence counter repeated for {lim.seq_stuck_cycles} cycles (frozen sensor)"
+        ),
         TripReason.DRIVE_FAULT: f"drive reports fault code {engine.actuator.drive.fault_code}",
         TripReason.BUS_ERROR: f"bus error: {engine.bus_error}",
         TripReason.SPRING_DEFLECTION_LIMIT: f"|theta_s| = {abs(x.theta_s):.5f} rad > {lim.theta_s_max} rad",
-        TripReason.MOTOR_VELOCITY_LIMIT: f"|omega_m| = {abs(x.omega_m):.2f} rad/s > {lim.omega_max:.2f} rad/s",
+        TripReason.MOTOR_VELOCITY_LIMIT: (
+            f"|omega_m| = {abs(x.omega_m):.2f} rad/s > {lim.omega_max:.2f} rad/s"
+        ),
         TripReason.DFM_SENSOR_DISAGREE: f"DFM {x.tau_dfm:.2f} N m vs sensor {x.tau_sensor:.2f} N m",
         TripReason.ESTIMATE_SENSOR_DISAGREE: f"estimate {x.tau_hat:.2f} N m vs sensor {x.tau_sensor:.2f} N m",
         TripReason.LOOP_OVERRUNS: f"{lim.overrun_max} consecutive loop overruns",

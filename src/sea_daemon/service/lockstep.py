@@ -36,7 +36,12 @@ _channels = itertools.count()
 def _codec_for(cfg: Config) -> Codec:
     ids = cfg.bus.node_ids
     return load_codec(
-        node_ids={"HOST": ids.host, "DRIVE": ids.drive, "SPRING": ids.spring, "TSENSOR": ids.tsensor}
+        node_ids={
+            "HOST": ids.host,
+            "DRIVE": ids.drive,
+            "SPRING": ids.spring,
+            "TSENSOR": ids.tsensor,
+        }
     )
 
 
@@ -119,7 +124,7 @@ class Lockstep:
             self.engine.do_enable(self.now)
             if not self.run_until(lambda: act.state is not Lifecycle.ACTIVATING, timeout):
                 raise DeviceError("enable did not finish")
-            if act.state is not Lifecycle.ACTIVE:
+            if _lifecycle(act) is not Lifecycle.ACTIVE:
                 raise DeviceError(f"enable failed: {act.error}")
 
     def run_profile(self, profile: Profile, settle: float = 0.0) -> dict[str, np.ndarray[Any, Any]]:
@@ -138,6 +143,12 @@ class Lockstep:
         if cursor.lost:
             raise RuntimeError(f"telemetry ring too small: {cursor.lost} records lost")
         return rows_to_columns(rows)
+
+
+def _lifecycle(act: Any) -> Lifecycle:
+    """The actuator's state, read afresh (it changes while the lockstep ticks)."""
+    state: Lifecycle = act.state
+    return state
 
 
 def columns(cursor: Cursor) -> dict[str, np.ndarray[Any, Any]]:

@@ -135,7 +135,10 @@ class Recorder:
                         else:
                             fid, data = f
                             msg = can.Message(
-                                timestamp=now, arbitration_id=fid, data=data, is_extended_id=False,
+                                timestamp=now,
+                                arbitration_id=fid,
+                                data=data,
+                                is_extended_id=False,
                                 is_rx=False,
                             )
                         self._can.on_message_received(msg)

@@ -151,7 +151,9 @@ def encode_request(rid: int, op: str, args: Mapping[str, Any] | None = None) -> 
 
 def encode_reply(rid: int | None, result: Any) -> bytes:
     """A success line."""
-    return (json.dumps({"v": VERSION, "id": rid, "ok": True, "result": result}, default=_json_default) + "\n").encode()
+    return (
+        json.dumps({"v": VERSION, "id": rid, "ok": True, "result": result}, default=_json_default) + "\n"
+    ).encode()
 
 
 def encode_error(rid: int | None, code: str, message: str) -> bytes:

@@ -1,0 +1,183 @@
+"""Running the simulated SEA against a live host: real-time loop and the `sea sim` entry point.
+
+`run_realtime` blocks on the bus until a frame arrives or the next board timer is due, and steps
+the simulator at the clock's `now` on each arrival. `serve` opens the bus (python-can,
+`ignore_config=True`), prints what it simulates, runs until SIGINT/SIGTERM and closes the bus.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import signal
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import can
+from rich.console import Console
+from rich.table import Table
+
+from sea_daemon.config import Config, load_config
+from sea_daemon.errors import BusError, SeaError
+from sea_daemon.protocol.codec import Codec, load_codec
+from sea_daemon.runtime.clock import Clock, MonotonicClock
+from sea_daemon.sim.bench import SimulatedSea
+from sea_daemon.sim.faults import FaultPlan
+from sea_daemon.sim.sensors import spring_encoder_step
+
+__all__ = ["describe", "open_bus", "run_realtime", "serve"]
+
+
+def run_realtime(
+    sim: SimulatedSea,
+    clock: Clock,
+    stop: threading.Event,
+    idle_period: float = 0.0005,
+) -> None:
+    """Serve the bus in real time until `stop` is set: wait for a frame (at most until the next
+    timer, and never longer than `idle_period` [s]), then `sim.step(clock.now(), frame)`."""
+    bus = sim.bus
+    while not stop.is_set():
+        now = clock.now()
+        timeout = min(sim.next_deadline() - now, idle_period)
+        frame = bus.recv(timeout if timeout > 0.0 else 0.0)
+        sim.step(clock.now(), frame)
+
+
+def open_bus(interface: str, channel: str, bitrate: int | None = None) -> can.BusABC:
+    """Open a python-can bus ignoring ~/.canrc; failures become `BusError`."""
+    kwargs: dict[str, Any] = {}
+    if bitrate is not None and interface not in ("socketcan", "virtual"):
+        kwargs["bitrate"] = bitrate
+    try:
+        return can.Bus(
+            interface=interface,
+            channel=channel,
+            ignore_config=True,
+            receive_own_messages=False,
+            **kwargs,
+        )
+    except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
+        raise BusError(f"cannot open CAN bus {interface}:{channel}: {exc}") from exc
+
+
+def describe(sim: SimulatedSea, interface: str, channel: str) -> Table:
+    """A rich table of what is simulated: parameters, load, error sources, bus, faults."""
+    s = sim.config.sim
+    p = sim.plant.params
+    codec = sim.codec
+    spring_step = spring_encoder_step(s.spring_encoder_bits)
+    table = Table(title="sea sim: simulated SEA bench", show_header=True)
+    table.add_column("what")
+    table.add_column("value")
+    rows = [
+        ("bus", f"{interface}:{channel}"),
+        (
+            "node ids",
+            ", ".join(f"{n.lower()} {codec.node_of_name(n)}" for n in ("DRIVE", "SPRING", "TSENSOR")),
+        ),
+        ("protocol", "{}.{}".format(*codec.protocol_version)),
+        (
+            "load",
+            s.load
+            + (
+                f" (J_l {s.load_inertia} kg m^2, B_l {s.load_damping} N m s/rad)"
+                if s.load == "free"
+                else " (output held by the torque sensor)"
+            ),
+        ),
+        (
+            "motor, motor side",
+            f"J_m {s.motor_inertia_motor} kg m^2, B_m {s.motor_damping_motor} "
+            f"N m s/rad, k_t {s.torque_constant_motor} N m/A",
+        ),
+        ("output side", f"N {s.gear_ratio}: J {p.inertia:.4g} kg m^2, B {p.damping:.4g} N m s/rad"),
+        ("spring", f"K_s {s.spring_stiffness} N m/rad"),
+        ("physics", f"{s.physics_rate_hz:g} Hz, exact ZOH" + ("" if p.linear else ", nonlinear")),
+        ("motor encoder", f"{s.motor_encoder_counts_per_turn} counts per motor turn"),
+        (
+            "spring encoder",
+            f"{s.spring_encoder_bits} bit ({spring_step:.3g} rad), noise {s.spring_noise_std} rad",
+        ),
+        (
+            "DFM error",
+            f"+/-{s.mech_offset} N m with the force direction (tanh width {s.mech_offset_width} N m)",
+        ),
+        ("friction", f"Coulomb {s.coulomb_friction_motor} N m motor side, viscous = B_m"),
+        ("backlash", f"{s.backlash} rad output side"),
+        ("torque sensor", f"noise {s.tsensor_noise_std} N m, offset {s.tsensor_offset} N m"),
+        (
+            "drive",
+            f"current limit {s.drive_current_max} A, bus {s.bus_voltage} V, serial {s.serial}",
+        ),
+        ("seed", str(s.seed)),
+        ("fault plan", f"{len(sim.faults.events)} event(s)"),
+    ]
+    for what, value in rows:
+        table.add_row(what, value)
+    for ev in sim.faults.events:
+        table.add_row("  fault", repr(ev))
+    return table
+
+
+def serve(
+    interface: str = "socketcan",
+    channel: str = "vcan0",
+    config_path: str | Path | None = None,
+    *,
+    faults_path: str | Path | None = None,
+    config: Config | None = None,
+    codec: Codec | None = None,
+    bitrate: int | None = None,
+    stop: threading.Event | None = None,
+    console: Console | None = None,
+    clock: Clock | None = None,
+    bus_factory: Callable[[str, str, int | None], can.BusABC] = open_bus,
+) -> int:
+    """`sea sim`: simulate the SEA bench on a CAN bus until SIGINT/SIGTERM (or `stop`).
+
+    Returns an exit code: 0 on a clean stop, the `SeaError.exit_code` of a config, fault-plan or
+    bus error (78, 74, ...). Signal handlers are installed only when called from the main thread."""
+    out = console or Console(stderr=True)
+    stop = stop or threading.Event()
+    try:
+        cfg = config or load_config(config_path)
+        faults = FaultPlan.from_yaml(faults_path) if faults_path else FaultPlan()
+        codec = codec or load_codec(node_ids=dataclasses.asdict(cfg.bus.node_ids))
+        bus = bus_factory(interface, channel, bitrate)
+    except SeaError as exc:
+        out.print(f"[red]sea sim: {exc}[/red]")
+        return exc.exit_code
+    previous: dict[int, Any] = {}
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    try:
+        clk = clock or MonotonicClock()
+        sim = SimulatedSea(cfg, bus, codec, faults, start_time=clk.now())
+        out.print(describe(sim, interface, channel))
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                previous[sig] = signal.signal(sig, on_signal)
+        out.print("[green]simulating; Ctrl-C to stop[/green]")
+        run_realtime(sim, clk, stop)
+        st = sim.stats
+        out.print(
+            f"sea sim: stopped after {sim.time - sim.start_time:.3f} s; frames rx {st.frames_rx}, "
+            f"tx {st.frames_tx}, unknown {st.unknown_rx}, "
+            f"refused commands {sim.drive.counters.invalid}"
+        )
+        return 0
+    except SeaError as exc:
+        out.print(f"[red]sea sim: {exc}[/red]")
+        return exc.exit_code
+    except can.CanError as exc:
+        out.print(f"[red]sea sim: CAN bus error: {exc}[/red]")
+        return BusError.exit_code
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        bus.shutdown()
