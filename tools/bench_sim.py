@@ -37,8 +37,8 @@ def run(
     seconds: float,
     rate_hz: float,
     channel: str,
-) -> tuple[float, float, int]:
-    """(multiple of real time, sim CPU us per simulated ms, frames received by the host)."""
+) -> tuple[float, float, float, int]:
+    """(multiple of real time, mean and median sim time per step [us], frames the host got)."""
     sim_bus, host_bus = make_bus(channel), make_bus(channel)
     try:
         sim = SimulatedSea(config, sim_bus, codec)
@@ -50,7 +50,8 @@ def run(
         dt = 1.0 / rate_hz
         ticks = int(seconds * rate_hz)
         received = 0
-        sim_cpu = 0.0
+        step_times = [0.0] * ticks
+        clock = time.perf_counter
         gc.disable()
         wall0 = time.perf_counter()
         for k in range(ticks):
@@ -63,12 +64,14 @@ def run(
             send(can.Message(arbitration_id=cmd_id, data=enc_cmd(cmd), is_extended_id=False))
             data = enc_sync(Sync(k & 0xFFFF))
             send(can.Message(arbitration_id=sync_id, data=data, is_extended_id=False))
-            c0 = time.process_time()
+            c0 = clock()  # single thread: wall time inside step() is its CPU time (plus stalls)
             sim.step(now)
-            sim_cpu += time.process_time() - c0
+            step_times[k] = clock() - c0
         wall = time.perf_counter() - wall0
         gc.enable()
-        return seconds / wall, sim_cpu / (seconds * 1000.0) * 1e6, received
+        mean = sum(step_times) * 1e6 / (seconds * 1000.0)  # us of step() per simulated ms
+        median = statistics.median(step_times) * 1e6 / (dt * 1000.0)
+        return seconds / wall, mean, median, received
     finally:
         sim_bus.shutdown()
         host_bus.shutdown()
@@ -95,12 +98,14 @@ def main() -> None:
         results = [
             run(make, config, codec, args.seconds, args.rate, f"bench-{name}-{i}") for i in range(args.repeat)
         ]
-        speed = statistics.median(r[0] for r in results)
-        cpu = statistics.median(r[1] for r in results)
-        frames = results[0][2]
+        speeds = sorted(r[0] for r in results)
+        mean = statistics.median(r[1] for r in results)
+        median = statistics.median(r[2] for r in results)
         print(
-            f"  {name:8s} bus: {speed:6.1f} x real time, sim CPU {cpu:5.1f} us per simulated ms "
-            f"({cpu:.1f} ms per simulated s), host got {frames} frames"
+            f"  {name:8s} bus: {statistics.median(speeds):5.1f} x real time "
+            f"(runs {speeds[0]:.1f} to {speeds[-1]:.1f}); sim share per simulated ms: "
+            f"{median:.1f} us median step, {mean:.1f} us mean incl. stalls "
+            f"({mean:.1f} ms per simulated s); host got {results[0][3]} frames"
         )
 
 

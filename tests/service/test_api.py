@@ -25,6 +25,9 @@ def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Daemon]:
     cfg = load_config(
         overrides={
             "loop.rate_hz": 500,
+            # DFM: the in-process simulator shares the GIL with the loop, and the jitter that
+            # brings makes TFOB-PD at 5 Hz oscillate (see issue 5); these tests are about the API
+            "control.estimator": "dfm",
             "limits.sample_age_max": 0.2,
             "limits.stuck_counter_cycles": 100,
             "limits.overrun_consecutive_max": 1000,
@@ -54,7 +57,7 @@ def test_socket_is_private(daemon: Daemon) -> None:
 def test_status_enable_torque_disable(daemon: Daemon) -> None:
     with _client(daemon) as c:
         st = c.status()
-        assert st["lifecycle"] == "inactive" and st["estimator"] == "tfob"
+        assert st["lifecycle"] == "inactive" and st["estimator"] == "dfm"
         c.enable()
         deadline = time.monotonic() + 2
         while c.status()["lifecycle"] != "active" and time.monotonic() < deadline:
@@ -127,7 +130,7 @@ def test_set_estimator_and_omega_q(daemon: Daemon) -> None:
         c.call("set_omega_q", hz=2.0)
         st = c.status()
         assert st["estimator"] == "kalman" and st["omega_q_hz"] == pytest.approx(2.0)
-        c.call("set_estimator", estimator="tfob")
+        c.call("set_estimator", estimator="dfm")
 
 
 def test_telemetry_subscription_and_a_client_that_stops_reading(daemon: Daemon) -> None:

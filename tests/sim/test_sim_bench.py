@@ -35,14 +35,14 @@ def of(msgs: list[Any], kind: type) -> list[Any]:
 
 def test_board_traffic_is_the_dbc_on_the_wire(rig_factory: Any) -> None:
     rig = rig_factory()
-    db = cantools.database.load_file(str(DBC_PATH))
+    db: Any = cantools.database.load_file(str(DBC_PATH))
     t = rig.enable()
     for _ in range(20):
         rig.host.cycle(rig.sim, t, 0.02)
         t += DT
     rig.host.drain()
     names = [db.get_message_by_frame_id(f.arbitration_id).name for f in rig.host.frames]
-    decoded = [db.decode_message(f.arbitration_id, f.data) for f in rig.host.frames]
+    decoded: list[Any] = [db.decode_message(f.arbitration_id, f.data) for f in rig.host.frames]
     for name in ("DRIVE_STATUS", "HEARTBEAT_DRIVE", "HEARTBEAT_SPRING", "HEARTBEAT_TSENSOR"):
         assert name in names
     for name in ("MOTOR_FB", "SPRING_FB", "TORQUE_FB"):
@@ -141,8 +141,16 @@ def test_watchdog_zeroes_torque_within_one_control_cycle_after_its_timeout(
         assert rig.sim.snapshot().drive_state == DriveState.ENABLED
         t += DT
     rig.host.cycle(rig.sim, t, None)  # the deadline itself
+    at_deadline = rig.sim.state
     rig.host.cycle(rig.sim, t + DT, None)  # one control cycle later
     snap = rig.sim.snapshot()
+    # the torque stopped at the deadline (on the physics grid), not at the next control tick
+    plant = rig.sim.plant
+    tau = 0.05 * rig.config.sim.gear_ratio
+    ref = plant.step(plant.step(at_deadline, tau, t, 1), 0.0, t + plant.dt, 19)
+    assert rig.sim.state == pytest.approx(ref, rel=1e-9, abs=1e-15)
+    late = plant.step(at_deadline, tau, t, 20)
+    assert abs(late.motor_velocity - ref.motor_velocity) > 1e-3 * abs(ref.motor_velocity)
     assert snap.drive_state == DriveState.FAULT and snap.fault_code == FaultCode.WATCHDOG
     assert snap.motor_torque_motor == 0.0
     status = of(rig.host.drain(), DriveStatus)

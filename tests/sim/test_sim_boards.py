@@ -87,7 +87,7 @@ def test_boot_reports_disabled_in_its_first_status_with_a_heartbeat() -> None:
     dut = make_drive(boot_time=0.05)
     assert dut.state == DriveState.BOOT
     out = dut.tick(0.0)
-    assert [type(m) for m in out] == [Heartbeat] and out[0].node_state == NodeState.BOOT
+    assert out == (Heartbeat(Node.DRIVE, NodeState.BOOT, 0),)
     assert dut.receive(Cmd()(), 0.01) == () and dut.counters.while_booting == 1
     assert dut.receive(Sync(0), 0.01) == ()
     assert dut.next_deadline() == pytest.approx(0.05)
@@ -178,7 +178,7 @@ def test_fault_clears_only_on_a_rising_edge_with_enable_zero_and_the_cause_gone(
     assert dut.state == DriveState.FAULT
     dut.receive(cmd(enable=0, clear=0), 0.063)
     out = dut.receive(cmd(enable=0, clear=1), 0.064)
-    assert states(out) == [DriveState.DISABLED] and dut.fault_code == FaultCode.NONE
+    assert states(out) == [DriveState.DISABLED] and dut.status().fault_code == FaultCode.NONE
     assert states(dut.receive(cmd(enable=1), 0.065)) == [DriveState.ENABLING]
 
 

@@ -50,7 +50,6 @@ __all__ = ["SimSnapshot", "SimStats", "SimulatedSea"]
 
 EPS = 1e-7
 INF = math.inf
-_BOARD_KEYS = ("drive", "spring", "tsensor")
 
 
 class SimSnapshot(NamedTuple):

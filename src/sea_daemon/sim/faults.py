@@ -220,6 +220,8 @@ class FaultPlan:
             elif isinstance(ev, UnknownFlood):
                 flood += ev.frames_per_ms
         result = ActiveFaults(silence, drop, delay, frozenset(freeze), bias_s, bias_m, bias_t, flood)
+        if result == NO_FAULTS:
+            result = NO_FAULTS  # the identity lets the bench take its fast path
         lo = max((b for b in self._boundaries if b <= now), default=-INF)
         hi = min((b for b in self._boundaries if b > now), default=INF)
         self._cached, self._cached_from, self._cached_until = result, lo, hi

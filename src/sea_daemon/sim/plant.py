@@ -15,6 +15,10 @@ dead band ``|x| <= b/2`` and 0 inside, the usual massless-gear backlash model (t
 The linear part is discretized exactly (zero-order hold) with `scipy.linalg.expm`, once per step
 length; stepping is then plain-float matrix-vector products. With no nonlinear or time-varying
 part (no friction, no backlash, no load-torque profile) a whole control period is one exact step.
+Otherwise the contact side, friction and the load torque (taken mid-step) are frozen over each
+physics step; a step in which the gear enters or leaves the play is redone in 16 parts. A free load
+rattling in the play against motor friction is an impact oscillator: its trajectories are
+sensitive to the step size (physics, not a bug); every other combination converges.
 """
 
 from __future__ import annotations
@@ -237,19 +241,60 @@ class SeaPlant:
         p = self.params
         coarse = self._mode_matrices(1)
         fine = self._mode_matrices(_REFINE) if p.backlash > 0.0 else coarse
-        half = 0.5 * p.backlash
+        (eng_ad, eng_bd), (gap_ad, gap_bd) = coarse
+        k, half, fc = p.spring_stiffness, 0.5 * p.backlash, p.coulomb_friction
+        load_torque = p.load_torque
+        fixed = self.n_states == 2
         dt = self.dt
-        x = (s.motor_angle, s.motor_velocity, s.load_angle, s.load_velocity)
+        x0, x1, x2, x3 = s.motor_angle, s.motor_velocity, s.load_angle, s.load_velocity
         for i in range(n):
-            ti = t + i * dt
-            y = self._substep(x, tau, ti + 0.5 * dt, coarse)
-            if half and _contact(x[0] - x[2], half) != _contact(y[0] - y[2], half):
+            # one physics step, `_substep` inlined (hot path); mode and friction frozen at start
+            rel = x0 - x2
+            if rel > half:
+                ad, bd, s_off, tau_s, side = eng_ad, eng_bd, k * half, k * (rel - half), 1
+            elif rel < -half:
+                ad, bd, s_off, tau_s, side = eng_ad, eng_bd, -k * half, k * (rel + half), -1
+            else:
+                ad, bd, s_off, tau_s, side = gap_ad, gap_bd, 0.0, 0.0, 0
+            u = tau
+            stuck = False
+            v = x1
+            if fc > 0.0:
+                if v > _STICK_VELOCITY:
+                    u = tau - fc
+                elif v < -_STICK_VELOCITY:
+                    u = tau + fc
+                else:
+                    net = tau - tau_s
+                    if -fc <= net <= fc:
+                        u, stuck, v = tau_s, True, 0.0  # friction holds the motor
+                    else:
+                        u = tau - fc if net > 0.0 else tau + fc
+            if fixed:
+                y0 = ad[0] * x0 + ad[1] * v + bd[0] * u + bd[2] * s_off
+                y1 = ad[2] * x0 + ad[3] * v + bd[3] * u + bd[5] * s_off
+                y2 = y3 = 0.0
+            else:
+                ext = load_torque(t + (i + 0.5) * dt) if load_torque is not None else 0.0
+                y0 = ad[0] * x0 + ad[1] * v + ad[2] * x2 + ad[3] * x3
+                y0 += bd[0] * u + bd[1] * ext + bd[2] * s_off
+                y1 = ad[4] * x0 + ad[5] * v + ad[6] * x2 + ad[7] * x3
+                y1 += bd[3] * u + bd[4] * ext + bd[5] * s_off
+                y2 = ad[8] * x0 + ad[9] * v + ad[10] * x2 + ad[11] * x3
+                y2 += bd[6] * u + bd[7] * ext + bd[8] * s_off
+                y3 = ad[12] * x0 + ad[13] * v + ad[14] * x2 + ad[15] * x3
+                y3 += bd[9] * u + bd[10] * ext + bd[11] * s_off
+            if stuck or (fc > 0.0 and v * y1 < 0.0):
+                y1 = 0.0  # friction holds, or stopped the motor within the step: no reversal
+            if half and _contact(y0 - y2, half) != side:
                 # the gear closed or opened the play within this step: redo it in finer steps
-                y = x
+                y = (x0, x1, x2, x3)
+                ti = t + i * dt
                 for j in range(_REFINE):
                     y = self._substep(y, tau, ti + (j + 0.5) * dt / _REFINE, fine)
-            x = y
-        return PlantState(*x)
+                y0, y1, y2, y3 = y
+            x0, x1, x2, x3 = y0, y1, y2, y3
+        return PlantState(x0, x1, x2, x3)
 
     def _mode_matrices(self, divisions: int) -> tuple[_Step, _Step]:
         """(engaged, slack) matrices of one physics step split into `divisions` parts."""
