@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sea_daemon.errors import ConfigError
-from sea_daemon.profiles import load_profile, profile_from_mapping
+from sea_daemon.profiles import ProfileMetrics, load_profile, profile_from_mapping
 
 PROFILES = Path(__file__).resolve().parents[1] / "config" / "profiles"
 
@@ -82,3 +82,125 @@ def test_errors_are_collected_with_hints() -> None:
 def test_peak_above_the_torque_limit_is_refused() -> None:
     with pytest.raises(ConfigError, match="exceeds limits.torque_max"):
         profile_from_mapping({"segments": [{"type": "step", "duration": 1, "value": 30}]}, max_torque=20)
+
+
+def test_the_shipped_protocols() -> None:
+    sines = load_profile(PROFILES / "sine3nm.yaml")
+    freqs = [s.params["frequency"] for s in sines.segments if s.kind == "sine"]
+    assert freqs == [0.2, 0.5, 1.0, 2.0, 5.0, 10.0]
+    assert all(s.params["amplitude"] == 3.0 for s in sines.segments if s.kind == "sine")
+    assert all(
+        s.duration >= max(3.0, 3.0 / s.params["frequency"]) for s in sines.segments if s.kind == "sine"
+    )
+    meas = load_profile(PROFILES / "measstep.yaml", max_torque=20.0, max_inject=0.0015)
+    assert max(abs(v) for v in meas.compile(1000.0)) == 0.0  # zero reference throughout
+    inj = meas.compile_inject(1000.0)["theta_s"]
+    assert len(inj) == 7000 and inj[999] == 0.0 and inj[1000] == 0.0005 and inj[4999] == 0.0005
+    assert inj[5000] == 0.0 and inj[-1] == 0.0  # 1 s to 5 s, padded with zero to the end
+    chirp = load_profile(PROFILES / "chirp_frf.yaml", max_torque=20.0)
+    ref = np.array(chirp.compile(1000.0))
+    assert ref.min() >= 0.0 and ref.max() == pytest.approx(6.0, abs=1e-3)  # never crosses zero
+
+
+def test_spans_and_steady_state_windows() -> None:
+    dut = profile_from_mapping(
+        {
+            "segments": [
+                {"type": "hold", "duration": 1.0},
+                {"type": "step", "duration": 5.0, "value": 6.0},
+                {"type": "sine", "duration": 2.0, "amplitude": 1.0, "frequency": 2.0},
+            ],
+            "repeat": 2,
+        }
+    )
+    spans = dut.spans(1000.0)
+    assert [(s.kind, s.start, s.stop, s.repetition) for s in spans[:3]] == [
+        ("hold", 0, 1000, 0),
+        ("step", 1000, 6000, 0),
+        ("sine", 6000, 8000, 0),
+    ]
+    assert spans[1].steady_start == 5000 and spans[1].level == 6.0  # the last 20 % (1 s)
+    assert spans[2].steady_start == spans[2].stop and spans[2].frequency == 2.0
+    assert spans[3].start == 8000 and spans[-1].stop == len(dut.compile(1000.0)) == 16000
+
+
+def test_profile_metrics_accumulate_like_numpy() -> None:
+    dut = profile_from_mapping(
+        {"segments": [{"type": "hold", "duration": 0.1}, {"type": "step", "duration": 0.4, "value": 2.0}]}
+    )
+    spans = dut.spans(1000.0)
+    rng = np.random.default_rng(3)
+    ref = np.array(dut.compile(1000.0))
+    sensor = ref + rng.normal(0.1, 0.05, ref.size)
+    sensor[7] = np.nan  # no torque sensor sample that cycle: skipped
+    est = sensor + rng.normal(0.0, 0.2, (5, ref.size))
+    m = ProfileMetrics("x", spans)
+    for k in range(ref.size):
+        m.update(k, float(ref[k]), float(sensor[k]), tuple(float(e) for e in est[:, k]))
+    r = m.result("finished", 1000.0)
+    ok = np.isfinite(sensor)
+    assert r["samples"] == ref.size - 1
+    assert r["rmse_tracking"] == pytest.approx(float(np.sqrt(np.mean((ref - sensor)[ok] ** 2))), rel=1e-12)
+    assert r["rmse_estimate"]["tau_hat"] == pytest.approx(float(np.sqrt(np.mean((est[0] - sensor)[ok] ** 2))))
+    steady = slice(100 + 320, 500)
+    assert r["segments"][1]["steady_state_error"] == pytest.approx(
+        float(np.mean(ref[steady] - sensor[steady]))
+    )
+    assert r["segments"][1]["start_s"] == pytest.approx(0.1)
+
+
+def test_inject_is_validated() -> None:
+    ok = {"segments": [{"type": "hold", "duration": 2.0}]}
+    with pytest.raises(ConfigError) as info:
+        profile_from_mapping(
+            {
+                **ok,
+                "inject": {
+                    "theta_x": [{"type": "hold", "duration": 1}],
+                    "theta_s": [{"type": "step", "duration": 3.0, "value": 0.01}],
+                },
+            },
+            max_inject=0.0015,
+        )
+    text = str(info.value)
+    assert "inject.theta_x: not one of theta_s, theta_m" in text
+    assert "inject.theta_s: 3 s is longer than the segments' 2 s" in text
+    assert "inject.theta_s: peak 0.01 rad exceeds the allowed 0.0015 rad" in text
+    with pytest.raises(ConfigError, match="exceeds the profile's max_torque 3"):
+        profile_from_mapping(
+            {"segments": [{"type": "step", "duration": 1, "value": 4}], "max_torque": 3}, max_torque=20
+        )
+
+
+def test_a_profile_runs_sample_exact_in_the_engine_and_injects_only_into_the_law() -> None:
+    from sea_daemon.config import load_config
+    from sea_daemon.service.lockstep import Lockstep
+    from sea_daemon.service.telemetry import FIELDS
+
+    dut = profile_from_mapping(
+        {
+            "segments": [{"type": "ramp", "duration": 0.1, "start": 1.0, "end": 2.0}],
+            "inject": {
+                "theta_s": [
+                    {"type": "hold", "duration": 0.05},
+                    {"type": "step", "duration": 0.05, "value": 0.0004},
+                ]
+            },
+        }
+    )
+    with Lockstep(load_config(overrides={"control.estimator": "dfm"})) as ls:
+        ls.bring_up()
+        ref = dut.compile(ls.engine.rate_hz)
+        cursor = ls.engine.telemetry.cursor()
+        ls.engine.do_run_profile(dut.name, ref, dut.compile_inject(ls.engine.rate_hz))(ls.now)
+        ls.tick(len(ref) + 5)
+        rows = cursor.read()
+    col = {name: i for i, name in enumerate(FIELDS)}
+    running = [r for r in rows if r[col["profile_cycle"]] >= 0]
+    assert [r[col["profile_cycle"]] for r in running] == list(range(len(ref)))
+    assert [r[col["tau_ref"]] for r in running] == ref  # cycle k gets ref[k], exactly
+    assert rows[0][col["tau_ref"]] == 0.0 and rows[-1][col["tau_ref"]] == 0.0  # nothing before or after
+    k_s = 4950.0
+    for r in running:  # the law's DFM saw theta_s + injection; the recorded theta_s is the raw one
+        inj = 0.0004 if r[col["profile_cycle"]] >= 50 else 0.0
+        assert r[col["tau_dfm"]] == pytest.approx(k_s * (r[col["theta_s"]] + inj), abs=1e-6)

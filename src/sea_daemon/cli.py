@@ -35,6 +35,9 @@ def _load_cfg(args: argparse.Namespace, overrides: dict[str, Any] | None = None)
 def _client(args: argparse.Namespace) -> Any:
     from sea_daemon.client import Client
 
+    tcp = getattr(args, "tcp", None)
+    if tcp:
+        return Client(tcp_port=tcp)  # the token comes from $SEA_API_TOKEN, never from argv
     return Client(args.socket)
 
 
@@ -55,6 +58,15 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return run_demo(args.config, Path(args.out), args.json, quick=args.quick)
 
 
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """The paper's experiments on the simulator: report + figures (+ JSON), as tools/reproduce_paper.py."""
+    from sea_daemon.reproduce import main as reproduce_main
+
+    argv = ["--out", args.out] + (["--quick"] if args.quick else [])
+    argv += ["--json", args.json] if args.json else []
+    return reproduce_main(argv + (["--config", args.config] if args.config else []))
+
+
 def cmd_daemon(args: argparse.Namespace) -> int:
     """Run the daemon: on a named bus, or with the simulated SEA in-process (--sim)."""
     from sea_daemon.service.app import Daemon, run_daemon
@@ -62,10 +74,14 @@ def cmd_daemon(args: argparse.Namespace) -> int:
     overrides: dict[str, Any] = {}
     if args.rate:
         overrides["loop.rate_hz"] = args.rate
+    if args.calibration:
+        overrides["calibration"] = args.calibration
     cfg = _load_cfg(args, overrides)
-    interface = "virtual" if args.sim else (args.interface or cfg.bus.interface)
+    # --sim: the simulated boards in-process on a loopback bus (see Daemon._loopback)
+    interface = "loopback" if args.sim else (args.interface or cfg.bus.interface)
     channel = args.channel or (f"sea-sim-{__import__('os').getpid()}" if args.sim else cfg.bus.channel)
     daemon = Daemon(cfg, interface, channel, sim=args.sim, socket_path=args.socket)
+    daemon.force_calibration = args.force_calibration
     return run_daemon(daemon, args.duration)
 
 
@@ -145,36 +161,119 @@ def cmd_set(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    """Run a profile inside the daemon, with a progress bar, optionally recorded."""
-    from rich.progress import Progress
+    """Run a profile inside the daemon, with live progress, optionally recorded."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    from sea_daemon.profiles import profile_from_mapping
 
     profile = load_yaml(args.profile)
-    with _client(args) as c:
-        started = c.run_profile(profile, record=args.record, source=str(args.profile))
-        duration = float(started["duration"])
-        with Progress(console=err_console, transient=True, disable=args.json) as bar:
-            task = bar.add_task(f"profile {started['name']}", total=duration)
-            while True:
-                done = c.call("wait_profile", timeout=0.2)
-                st = c.status()
-                prog = st.get("profile_progress")
-                bar.update(task, completed=duration * (prog if prog is not None else 1.0))
-                if done["done"] or st["profile"] is None:
-                    break
-        st = c.status()
+    profile_from_mapping(profile, str(args.profile))  # a bad file fails here, naming file and key
+    columns = (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed:5.1f}/{task.total:.1f} s"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        TextColumn("{task.fields[live]}"),
+    )
+    bar_ = Progress(*columns, console=err_console, transient=True, disable=args.json)
+    with _client(args) as c, bar_ as bar:
+        task: Any = None
+
+        def progress(started: dict[str, Any], st: dict[str, Any]) -> None:
+            nonlocal task
+            duration = float(started["duration"])
+            if task is None:
+                task = bar.add_task(f"profile {started['name']}", total=duration, live="")
+            prog = st.get("profile_progress")
+            tel = st.get("telemetry") or {}
+            live = (
+                f"ref {tel.get('tau_ref', 0.0):+6.2f}  sensor {tel.get('tau_sensor') or 0.0:+6.2f}  "
+                f"est {tel.get('tau_hat', 0.0):+6.2f} N m"
+                + (f"  [red]trip {st['trip']}[/]" if st.get("trip") else "")
+                + ("  [dim]recording[/]" if st.get("recording") else "")
+            )
+            bar.update(task, completed=duration * (prog if prog is not None else 1.0), live=live)
+
+        out = c.run_profile_and_wait(profile, record=args.record, source=str(args.profile), progress=progress)
+    started, st, metrics = out["started"], out["status"], out["metrics"] or {}
     result = {
         "profile": started["name"],
         "trip": st["trip"],
+        "how": metrics.get("how"),
+        "metrics": metrics,
         "recording": started["recording"],
-        "last_recording": st.get("last_recording"),
+        "last_recording": st.get("last_recording") if started["recording"] else None,
     }
-    _print(
-        args,
-        result,
-        f"profile {started['name']} done; trip: {st['trip'] or 'none'}"
-        + (f"; recorded in {started['recording']['directory']}" if started["recording"] else ""),
-    )
-    return 1 if st["trip"] else 0
+    text = f"profile {started['name']} {metrics.get('how', 'done')}; trip: {st['trip'] or 'none'}"
+    if metrics.get("rmse_tracking") is not None:
+        est = metrics.get("rmse_estimate", {}).get("tau_hat")
+        text += f"; tracking RMSE {metrics['rmse_tracking']:.3f} N m, estimate RMSE {est or 0.0:.3f} N m"
+        steady = [s for s in metrics.get("segments", []) if s.get("steady_state_error") is not None]
+        if steady:
+            text += "; steady-state error " + ", ".join(
+                f"{s['level']:g} N m: {s['steady_state_error']:+.3f}" for s in steady
+            )
+    if started["recording"]:
+        rec = st.get("last_recording") or {}
+        text += f"\nrecorded in {started['recording']['directory']} ({rec.get('rows', '?')} rows, "
+        text += f"{rec.get('lost', '?')} lost{', ' + rec['error'] if rec.get('error') else ''})"
+    _print(args, result, text)
+    return 1 if st["trip"] or metrics.get("how") not in (None, "finished") else 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    """Metrics and PNG plots of a recorded run (a folder, a name under the recording dir, latest)."""
+    from sea_daemon.report import print_report, report
+
+    cfg = _load_cfg(args)
+    out = Path(args.out) if args.out else None
+    result = report(args.run, cfg.recording.directory, out, not args.no_plots)
+    if args.json:
+        print(json.dumps(result, indent=1))
+    else:
+        print_report(result, console)
+        for path in result.get("plots", []):
+            console.print(f"wrote {path}")
+    return 0
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    """Start or stop recording every cycle (and the raw CAN traffic) in the daemon."""
+    with _client(args) as c:
+        if args.action == "start":
+            result = c.record_start(args.name)
+            text = f"recording to {result['directory']}"
+        else:
+            result = c.record_stop()
+            text = f"stopped: {result['rows']} rows, {result['lost']} lost, "
+            text += f"{result['can_frames']} CAN frames in {result['directory']}"
+            if result.get("error"):
+                text += f" [red]{result['error']}[/]"
+    _print(args, result, text)
+    return 1 if result.get("error") else 0
+
+
+def cmd_monitor(args: argparse.Namespace) -> int:
+    """The live dashboard: state, torques, plots, loop health; keys for e-stop, clear, enable."""
+    import os
+
+    from sea_daemon.monitor.app import run_monitor
+    from sea_daemon.service.api import default_socket_path
+
+    if not (0.5 <= args.rate <= 60.0 and 1.0 <= args.telemetry_rate <= 1000.0):
+        err_console.print("[bold red]error:[/] --rate must be in 0.5..60 Hz, --telemetry-rate in 1..1000 Hz")
+        return 2
+    path = args.socket or os.environ.get("SEA_SOCKET") or default_socket_path()
+    code: int = run_monitor(path, rate_hz=args.rate, telemetry_hz=args.telemetry_rate)
+    return code
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    """Identify the actuator on the torque-sensor bench (or the simulator); write its calibration."""
+    from sea_daemon.calibration.command import run_command
+
+    return run_command(args)
 
 
 def cmd_config(args: argparse.Namespace) -> int:
@@ -192,6 +291,13 @@ def cmd_config(args: argparse.Namespace) -> int:
     cfg = _load_cfg(args)
     _print(args, to_mapping(cfg), f"[green]{args.config or DEFAULT_CONFIG}: valid[/]")
     return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    """Run the benchmark suite (issue 10): every figure beside its same-run baseline."""
+    from sea_daemon.bench.suite import run_from_args
+
+    return run_from_args(args, "sea bench" + (" --quick" if args.quick else " --tiny" if args.tiny else ""))
 
 
 # -- parser ------------------------------------------------------------------------------------
@@ -214,13 +320,23 @@ def build_parser() -> argparse.ArgumentParser:
         return sp
 
     def client_args(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("--socket", help="daemon API socket (default $XDG_RUNTIME_DIR/sea-daemon.sock)")
-        sp.add_argument("--json", action="store_true", help="machine-readable output")
+        sp.add_argument(
+            "--socket", help="daemon API socket (default $SEA_SOCKET, else $XDG_RUNTIME_DIR/sea-daemon.sock)"
+        )
+        sp.add_argument(
+            "--tcp", type=int, metavar="PORT", help="loopback TCP port instead (token from $SEA_API_TOKEN)"
+        )
+        sp.add_argument("--json", action="store_true", help="machine-readable output (errors too)")
 
     sp = add("demo", cmd_demo, "run the 6 N m step with DFM and TFOB-PD on the simulator and compare")
     sp.add_argument("--out", default="runs/demo", help="where to write the plot and JSON")
     sp.add_argument("--json", action="store_true", help="print the results as JSON")
     sp.add_argument("--quick", action="store_true", help="shorter run (for tests)")
+
+    sp = add("reproduce", cmd_reproduce, "reproduce the paper's experiments on the simulator (report + PNGs)")
+    sp.add_argument("--out", default="docs/reproduce", help="report directory")
+    sp.add_argument("--json", default=None, help="also write the numbers as JSON to this path")
+    sp.add_argument("--quick", action="store_true", help="short runs (under 2 minutes)")
 
     sp = add("daemon", cmd_daemon, "run the control daemon")
     sp.add_argument("--interface", help="python-can interface (default from config)")
@@ -229,6 +345,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--rate", type=float, help="loop rate [Hz] (overrides the config)")
     sp.add_argument("--socket", help="API socket path")
     sp.add_argument("--duration", type=float, help="stop after this many seconds")
+    sp.add_argument("--calibration", help="calibration file to load (overrides the config's `calibration`)")
+    sp.add_argument(
+        "--force-calibration", action="store_true", help="use a foreign or stale calibration anyway (warns)"
+    )
 
     sp = add("sim", cmd_sim, "run the simulated SEA's boards on a CAN bus")
     sp.add_argument("--interface", default="socketcan", help="python-can interface")
@@ -254,21 +374,79 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("what", choices=["estimator", "omega-q", "kp", "kd"])
     sp.add_argument("value")
     client_args(sp)
-    sp = add("run", cmd_run, "run a torque profile (YAML) inside the daemon")
+    sp = add("run", cmd_run, "run a torque profile (YAML) inside the daemon, sample-exact at the loop rate")
     sp.add_argument("profile", help="profile file, e.g. config/profiles/step6nm.yaml")
-    sp.add_argument("--record", action="store_true", help="record the run")
+    sp.add_argument("--record", action="store_true", help="record the run (then: sea report latest)")
     client_args(sp)
+    sp = add("record", cmd_record, "start or stop a full-rate recording (telemetry.csv, meta.json, can.log)")
+    sp.add_argument("action", choices=["start", "stop"])
+    sp.add_argument("name", nargs="?", help="run folder name under recording.directory (start)")
+    client_args(sp)
+    sp = add("report", cmd_report, "RMSE, step metrics, Bode (chirp) and PNG plots of a recorded run")
+    sp.add_argument("run", help="run folder, a run name under recording.directory, or 'latest'")
+    sp.add_argument("--out", help="where to write the plots and report.json (default: the run folder)")
+    sp.add_argument("--no-plots", action="store_true", help="metrics only")
+    sp.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    sp = add("monitor", cmd_monitor, "live dashboard of the running daemon (keys: space e-stop, q quit)")
+    sp.add_argument("--socket", help="daemon API socket (default $XDG_RUNTIME_DIR/sea-daemon.sock)")
+    sp.add_argument("--rate", type=float, default=10.0, help="screen refresh rate [Hz] (default 10)")
+    sp.add_argument(
+        "--telemetry-rate", type=float, default=50.0, help="telemetry rate for the plots [Hz] (default 50)"
+    )
     sp = add("config", cmd_config, "validate a config file, or print the schema")
     sp.add_argument("--schema", action="store_true", help="print every key with its unit and range")
     sp.add_argument("--json", action="store_true")
+    sp = add("calibrate", cmd_calibrate, "identify K_s, J_m, B_m, DFM offset, omega_Q; write the calibration")
+    sp.add_argument(
+        "--sim",
+        action="store_true",
+        help="on the simulated SEA (default --config config/sim-miscalibrated.yaml)",
+    )
+    sp.add_argument("--interface", help="python-can interface of a real bus (default from config)")
+    sp.add_argument("--channel", help="CAN channel of a real bus, e.g. can0")
+    sp.add_argument("--socket", help="API socket while calibrating on a real bus")
+    sp.add_argument("--out", default="config/calibration", help="output directory (default %(default)s)")
+    sp.add_argument("--torque", type=float, help="ramp amplitude [N m] (default min(6, limits))")
+    sp.add_argument("--quick", action="store_true", help="half the motion: one ramp cycle, no validation")
+    sp.add_argument("--faults", help="--sim only: fault plan (YAML) injected into the simulator")
+    sp.add_argument("--json", action="store_true", help="print the identified values as JSON")
+    sp = add("bench", cmd_bench, "run the benchmark suite and print the performance table")
+    from sea_daemon.bench.options import add_arguments as add_bench_arguments
+
+    add_bench_arguments(sp)
     return p
+
+
+#: API error codes that mean "your input was bad" (EX_DATAERR) rather than "refused now" (1).
+_BAD_INPUT = {"bad_args", "out_of_range", "bad_profile", "bad_json", "bad_request", "unknown_op", "too_large"}
+
+
+def _exit_code(exc: SeaError) -> int:
+    if isinstance(exc, ApiError) and exc.code in _BAD_INPUT:
+        return 65
+    return exc.exit_code
+
+
+def _single_threaded_blas() -> None:
+    """One BLAS thread unless the user chose otherwise, set before numpy is first imported.
+
+    OpenBLAS keeps its worker threads spinning after each call: the simulator's small matrix
+    exponentials made an idle `sea sim` burn about one CPU (108 % against 16 % with one thread,
+    measured), which an in-process simulator takes from the control loop. Nothing here gains
+    from BLAS threads (4x4 matrices)."""
+    import os
+
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `sea`."""
+    _single_threaded_blas()
     parser = build_parser()
     args = parser.parse_args(argv)
-    quiet = args.command in ("demo", "status", "config") and not args.verbose
+    quiet_commands = ("demo", "status", "config", "monitor", "report", "run", "calibrate")
+    quiet = args.command in quiet_commands and not args.verbose
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else (logging.WARNING if quiet else logging.INFO),
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
@@ -277,8 +455,12 @@ def main(argv: list[str] | None = None) -> int:
         code: int = args.fn(args)
         return code
     except SeaError as exc:
+        code = _exit_code(exc)
+        if getattr(args, "json", False):
+            err = {"code": getattr(exc, "code", type(exc).__name__), "message": str(exc), "exit_code": code}
+            print(json.dumps({"error": err}))
         err_console.print(f"[bold red]error:[/] {exc}", markup=True, highlight=False)
-        return exc.exit_code
+        return code
     except KeyboardInterrupt:
         return 130
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import re
 import types
 import typing
 from collections.abc import Mapping
@@ -129,7 +130,11 @@ class ControlConfig:
     )
     feedforward: bool = spec(True, "feed the reference forward: tau_m = tau_ref + C_f e")
     velocity_filter_hz: float = spec(
-        0.0, "low-pass on the differentiated motor velocity (0: none)", "Hz", lo=0.0, hi=2000.0
+        100.0,
+        "low-pass F on the motor velocity, matched in the TFOB's torque and DFM paths (0: none)",
+        "Hz",
+        lo=0.0,
+        hi=2000.0,
     )
     dfm_offset: float = spec(0.0, "DFM offset subtracted (from calibration)", "N m")
     kalman_offset_rate: float = spec(
@@ -297,16 +302,30 @@ def _convert(value: Any, tp: Any, key: str, meta: Mapping[str, Any], problems: l
         if isinstance(value, bool) or not isinstance(value, int | float):
             problems.append(f"{key}: expected a number, got {value!r}")
             return 0.0
-        if not math.isfinite(value):
-            problems.append(f"{key}: expected a finite number, got {value!r}")
+        try:
+            number = float(value)
+        except OverflowError:  # an integer beyond the float range (YAML allows any length)
+            number = math.inf
+        if not math.isfinite(number):
+            problems.append(f"{key}: expected a finite number, got {_short(value)}")
             return 0.0
-        return float(_check_range(value, key, meta, problems))
+        _check_range(value, key, meta, problems)  # the value as written, in the problem line
+        return number
     if tp is str:
         if not isinstance(value, str):
             problems.append(f"{key}: expected a string, got {value!r}")
             return ""
         return value
     raise TypeError(f"unsupported type {tp!r} in config schema at {key}")
+
+
+def _short(value: Any, limit: int = 40) -> str:
+    """repr of a value for a problem line, cut to `limit` characters (YAML numbers can be huge)."""
+    try:
+        text = repr(value)
+    except ValueError:  # an int over sys.get_int_max_str_digits
+        return f"<{type(value).__name__} too large to print>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _check_range(value: float, key: str, meta: Mapping[str, Any], problems: list[str]) -> float:
@@ -358,6 +377,8 @@ def _cross_checks(cfg: Config) -> list[str]:
     ids = dataclasses.astuple(cfg.bus.node_ids)
     if len(set(ids)) != len(ids):
         problems.append(f"bus.node_ids: node ids must be distinct, got {ids}")
+    if cfg.loop.rate_hz <= 0.0:  # already reported as a field problem; the checks below divide by it
+        return problems
     watchdog_s = cfg.drive.watchdog_ms / 1000.0
     if watchdog_s < 2.0 / cfg.loop.rate_hz:
         problems.append(f"drive.watchdog_ms: {cfg.drive.watchdog_ms} ms is shorter than two control periods")
@@ -367,6 +388,24 @@ def _cross_checks(cfg: Config) -> list[str]:
     return problems
 
 
+#: Deepest [ ] / { } nesting a YAML file may have (PyYAML's cost grows with depth x tokens).
+MAX_YAML_FLOW_DEPTH = 64
+_FLOW = re.compile(r"[\[\]{}]")
+
+
+def _flow_depth(text: str) -> int:
+    """Deepest flow-collection nesting in `text`, counting brackets inside strings too (an
+    upper bound: only a pathological file comes near the limit)."""
+    depth = deepest = 0
+    for m in _FLOW.finditer(text):
+        if m.group() in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif depth:
+            depth -= 1
+    return deepest
+
+
 def load_yaml(path: str | Path) -> Any:
     """Read a YAML file with `yaml.safe_load` only, turning read and parse errors into ConfigError."""
     p = Path(path)
@@ -374,10 +413,24 @@ def load_yaml(path: str | Path) -> Any:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError([f"cannot read: {exc.strerror or exc}"], str(p)) from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError([f"not UTF-8 text: {exc}"], str(p)) from exc
+    depth = _flow_depth(text)
+    if depth > MAX_YAML_FLOW_DEPTH:
+        # PyYAML's scanner is quadratic in the flow nesting: 1 kB of '[' took 0.2 s, 4 kB
+        # seconds (found by fuzzing); no config or profile nests like that
+        problem = f"not valid YAML: [ / {{ nested {depth} deep (at most {MAX_YAML_FLOW_DEPTH})"
+        raise ConfigError([problem], str(p))
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ConfigError([f"not valid YAML: {exc}"], str(p)) from exc
+    except Exception as exc:
+        # PyYAML's constructors raise plain built-in errors too (found by fuzzing): ValueError
+        # for a date like 2001-02-30 or an integer over Python's digit limit, IndexError for
+        # `!!int ""`, AttributeError for `!!timestamp x`, RecursionError for deep nesting.
+        # safe_load only builds plain data, so any of them means "not a valid document".
+        raise ConfigError([f"not valid YAML: {type(exc).__name__}: {exc}"], str(p)) from exc
 
 
 def load_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> Config:

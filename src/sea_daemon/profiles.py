@@ -4,6 +4,13 @@ Segments: hold, step, ramp, sine, chirp (linear or log), multisine, prbs; each w
 [s] and amplitudes/offsets [N m, output side]; the whole list may repeat. A profile is compiled
 once, before it starts, into the reference of every control cycle at the loop's rate, so it runs
 inside the daemon sample-exact (never streamed point by point). Pure: no I/O but `load_profile`.
+
+An optional `inject` section adds a deliberate measurement error to what the control law sees
+(`theta_s` or `theta_m` [rad, output side], same segment grammar): the paper's measurement-step
+tests (Sec. V-B2) done as the paper did them, in the controller's software, so they run on the
+hardware as well as on the simulator. The safety supervisor and the recording keep the raw
+measurement. `ProfileMetrics` is the loop's own online account of a run (RMSE, steady-state
+error per segment), which `sea report` recomputes from the recording.
 """
 
 from __future__ import annotations
@@ -11,7 +18,7 @@ from __future__ import annotations
 import difflib
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +30,8 @@ from sea_daemon.config import load_yaml
 from sea_daemon.errors import ConfigError
 
 MAX_DURATION_S = 3600.0
+#: Most segment instances (segments x repeat) a profile may have.
+MAX_SEGMENT_INSTANCES = 100_000
 
 #: segment type -> {key: (required, kind)}; kinds: "num", "pos" (> 0), "list", "str", "int"
 SEGMENT_KEYS: dict[str, dict[str, tuple[bool, str]]] = {
@@ -59,7 +68,13 @@ SEGMENT_KEYS: dict[str, dict[str, tuple[bool, str]]] = {
         "seed": (False, "int"),
     },
 }
-PROFILE_KEYS = {"name", "description", "segments", "repeat", "max_torque"}
+PROFILE_KEYS = {"name", "description", "segments", "repeat", "max_torque", "inject"}
+#: Measurements a profile may corrupt on purpose (output side [rad]).
+INJECT_CHANNELS = ("theta_s", "theta_m")
+#: Fraction at the end of a hold/step segment over which the steady-state error is averaged.
+STEADY_FRACTION = 0.2
+#: Estimates compared against the torque sensor, in telemetry order.
+ESTIMATES = ("tau_hat", "tau_dfm", "tau_mdob", "tau_tfob", "tau_kalman")
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,13 +91,28 @@ class Segment:
 
 
 @dataclass(frozen=True, slots=True)
+class SegmentSpan:
+    """Where one segment (of one repetition) sits in the compiled profile, in cycles."""
+
+    index: int  # segment index within the list
+    repetition: int
+    kind: str
+    start: int  # first cycle of the segment
+    stop: int  # one past its last cycle
+    steady_start: int  # first cycle of the steady-state window (hold/step), else == stop
+    level: float | None  # the constant reference of a hold/step segment, else None
+    frequency: float | None  # the frequency of a sine segment [Hz], else None
+
+
+@dataclass(frozen=True, slots=True)
 class Profile:
-    """A validated torque profile."""
+    """A validated torque profile, with optional measurement injections."""
 
     name: str
     description: str
     segments: tuple[Segment, ...]
     repeat: int = 1
+    inject: Mapping[str, tuple[Segment, ...]] = field(default_factory=dict)
 
     @property
     def duration(self) -> float:
@@ -91,14 +121,150 @@ class Profile:
 
     def compile(self, rate_hz: float) -> list[float]:
         """The reference [N m] of every cycle at `rate_hz`, as a plain list for the hot path."""
+        return [float(v) for v in self._compile(self.segments, rate_hz)]
+
+    def _compile(self, segments: tuple[Segment, ...], rate_hz: float) -> npt.NDArray[np.float64]:
         dt = 1.0 / rate_hz
-        once = np.concatenate([_render(s, dt) for s in self.segments])
-        return [float(v) for v in np.tile(once, self.repeat)]
+        once = np.concatenate([_render(s, dt) for s in segments])
+        if not np.isfinite(once).all():  # e.g. amplitude 1e308 plus an offset, a 1e308 Hz sine
+            raise ConfigError([f"{self.name}: the compiled samples overflow (not finite)"], self.name)
+        return np.tile(once, self.repeat)
+
+    def compile_inject(self, rate_hz: float) -> dict[str, list[float]]:
+        """Per injected channel, the measurement error [rad] of every cycle (zero-padded)."""
+        dt = 1.0 / rate_hz
+        per_rep = sum(_n_samples(s, dt) for s in self.segments)
+        out: dict[str, list[float]] = {}
+        for channel, segments in self.inject.items():
+            once = np.concatenate([_render(s, dt) for s in segments])
+            padded = np.zeros(per_rep)
+            padded[: min(per_rep, once.size)] = once[:per_rep]
+            out[channel] = [float(v) for v in np.tile(padded, self.repeat)]
+        return out
+
+    def spans(self, rate_hz: float) -> list[SegmentSpan]:
+        """Every segment's cycles, repetition by repetition, with its steady-state window."""
+        dt = 1.0 / rate_hz
+        out: list[SegmentSpan] = []
+        k = 0
+        for rep in range(self.repeat):
+            for i, seg in enumerate(self.segments):
+                n = _n_samples(seg, dt)
+                level: float | None = None
+                steady = k + n
+                if seg.kind in ("hold", "step"):
+                    level = float(seg.params.get("value", 0.0))
+                    steady = k + min(n - 1, int(math.ceil((1.0 - STEADY_FRACTION) * n)))
+                freq = float(seg.params["frequency"]) if seg.kind == "sine" else None
+                out.append(SegmentSpan(i, rep, seg.kind, k, k + n, steady, level, freq))
+                k += n
+        return out
 
     def peak(self, rate_hz: float = 1000.0) -> float:
         """Largest |reference| [N m]."""
-        values = self.compile(rate_hz)
-        return max((abs(v) for v in values), default=0.0)
+        values = self._compile(self.segments, rate_hz)
+        return float(np.max(np.abs(values))) if values.size else 0.0
+
+
+class ProfileMetrics:
+    """The loop's online account of a profile run: RMSE of tracking and of each estimate
+    against the torque sensor, per run and per segment, and each hold/step segment's
+    steady-state error (mean of reference minus sensor over its last STEADY_FRACTION).
+
+    `update` costs a few float operations per cycle (it runs in the control loop); cycles
+    without a torque sensor reading (nan) are skipped.
+    """
+
+    __slots__ = (
+        "_seg",
+        "_spans",
+        "n",
+        "n_est",
+        "name",
+        "seg_n",
+        "seg_sq",
+        "seg_ss_n",
+        "seg_ss_sum",
+        "sq_est",
+        "sq_track",
+    )
+
+    def __init__(self, name: str, spans: list[SegmentSpan]) -> None:
+        self.name = name
+        self._spans = spans
+        self._seg = 0
+        self.n = 0
+        self.sq_track = 0.0
+        self.sq_est = [0.0] * len(ESTIMATES)
+        self.n_est = [0] * len(ESTIMATES)
+        m = len(spans)
+        self.seg_n = [0] * m
+        self.seg_sq = [0.0] * m
+        self.seg_ss_n = [0] * m
+        self.seg_ss_sum = [0.0] * m
+
+    def update(self, k: int, tau_ref: float, tau_sensor: float, estimates: tuple[float, ...]) -> None:
+        """Account for profile cycle `k` (estimates in ESTIMATES order) [N m]."""
+        if tau_sensor != tau_sensor:
+            return
+        spans = self._spans
+        j = self._seg
+        while j + 1 < len(spans) and k >= spans[j].stop:
+            j += 1
+        self._seg = j
+        e = tau_ref - tau_sensor
+        e2 = e * e
+        self.n += 1
+        self.sq_track += e2
+        for i, x in enumerate(estimates):
+            if x == x:
+                d = x - tau_sensor
+                self.sq_est[i] += d * d
+                self.n_est[i] += 1
+        if spans:
+            self.seg_n[j] += 1
+            self.seg_sq[j] += e2
+            if k >= spans[j].steady_start:
+                self.seg_ss_n[j] += 1
+                self.seg_ss_sum[j] += e
+
+    def result(self, how: str = "finished", rate_hz: float | None = None) -> dict[str, Any]:
+        """The metrics as plain JSON-able numbers [N m]; None where there was no sample."""
+        segments = []
+        for j, sp in enumerate(self._spans):
+            item: dict[str, Any] = {
+                "index": sp.index,
+                "repetition": sp.repetition,
+                "kind": sp.kind,
+                "start_cycle": sp.start,
+                "cycles": sp.stop - sp.start,
+                "rmse_tracking": _rms(self.seg_sq[j], self.seg_n[j]),
+            }
+            if rate_hz:
+                item["start_s"] = sp.start / rate_hz
+            if sp.level is not None:
+                item["level"] = sp.level
+                n = self.seg_ss_n[j]
+                item["steady_state_error"] = self.seg_ss_sum[j] / n if n else None
+            if sp.frequency is not None:
+                item["frequency"] = sp.frequency
+            segments.append(item)
+        return {
+            "name": self.name,
+            "how": how,
+            "samples": self.n,
+            "rmse_tracking": _rms(self.sq_track, self.n),
+            "rmse_estimate": {name: _rms(self.sq_est[i], self.n_est[i]) for i, name in enumerate(ESTIMATES)},
+            "segments": segments,
+        }
+
+
+def _rms(sum_sq: float, n: int) -> float | None:
+    return math.sqrt(sum_sq / n) if n else None
+
+
+def _n_samples(seg: Segment, dt: float) -> int:
+    return max(1, int(round(seg.duration / dt)))
 
 
 def _render(seg: Segment, dt: float) -> npt.NDArray[np.float64]:
@@ -108,7 +274,7 @@ def _render(seg: Segment, dt: float) -> npt.NDArray[np.float64]:
 
 def _render_raw(seg: Segment, dt: float) -> Any:
     p = seg.params
-    n = max(1, int(round(seg.duration / dt)))
+    n = _n_samples(seg, dt)
     t = np.arange(n) * dt
     offset = float(p.get("offset", 0.0))
     kind = seg.kind
@@ -141,52 +307,50 @@ def _render_raw(seg: Segment, dt: float) -> Any:
     raise AssertionError(kind)  # validated before
 
 
+def _finite_number(value: Any) -> bool:
+    """A YAML int or float that is finite as a float (YAML ints may exceed the float range)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # found by fuzzing: 10**400
+        return False
+
+
 def _check_value(kind: str, value: Any, where: str, problems: list[str]) -> None:
     if kind in ("num", "pos"):
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        if not _finite_number(value):
             problems.append(f"{where}: expected a finite number, got {value!r}")
         elif kind == "pos" and value <= 0:
             problems.append(f"{where}: must be > 0, got {value!r}")
-    elif kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            problems.append(f"{where}: expected an integer, got {value!r}")
+    elif kind == "int":  # a seed: numpy refuses negative ones (found by fuzzing)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            problems.append(f"{where}: expected an integer >= 0, got {value!r}")
     elif kind == "str":
         if value not in ("linear", "log"):
             problems.append(f"{where}: expected 'linear' or 'log', got {value!r}")
     elif kind == "list":
-        ok = (
-            isinstance(value, list)
-            and value
-            and all(isinstance(v, int | float) and not isinstance(v, bool) and v > 0 for v in value)
-        )
+        ok = isinstance(value, list) and value and all(_finite_number(v) and v > 0 for v in value)
         if not ok:
             problems.append(f"{where}: expected a non-empty list of positive frequencies [Hz]")
 
 
-def profile_from_mapping(data: Any, source: str = "<profile>", max_torque: float | None = None) -> Profile:
-    """Validate a parsed profile, collecting every problem into one ConfigError."""
-    problems: list[str] = []
-    if not isinstance(data, Mapping):
-        raise ConfigError([f"a profile is a mapping, got {type(data).__name__}"], source)
-    for key in data:
-        if key not in PROFILE_KEYS:
-            hint = difflib.get_close_matches(str(key), sorted(PROFILE_KEYS), n=1)
-            problems.append(f"{key}: unknown key" + (f" (did you mean {hint[0]!r}?)" if hint else ""))
-    raw_segments = data.get("segments")
+def _segments(raw_segments: Any, where: str, problems: list[str]) -> list[Segment]:
+    """Validate a list of segment mappings, appending every problem found."""
     segments: list[Segment] = []
     if not isinstance(raw_segments, list) or not raw_segments:
-        problems.append("segments: expected a non-empty list")
-        raw_segments = []
+        problems.append(f"{where}: expected a non-empty list")
+        return segments
     for i, raw in enumerate(raw_segments):
-        where = f"segments[{i}]"
+        here = f"{where}[{i}]"
         if not isinstance(raw, Mapping):
-            problems.append(f"{where}: expected a mapping")
+            problems.append(f"{here}: expected a mapping")
             continue
         kind = raw.get("type")
         if kind not in SEGMENT_KEYS:
             hint = difflib.get_close_matches(str(kind), sorted(SEGMENT_KEYS), n=1)
             did = f" (did you mean {hint[0]!r}?)" if hint else ""
-            problems.append(f"{where}.type: {kind!r} is not one of {sorted(SEGMENT_KEYS)}{did}")
+            problems.append(f"{here}.type: {kind!r} is not one of {sorted(SEGMENT_KEYS)}{did}")
             continue
         allowed = SEGMENT_KEYS[kind]
         for key, value in raw.items():
@@ -195,40 +359,100 @@ def profile_from_mapping(data: Any, source: str = "<profile>", max_torque: float
             if key not in allowed:
                 hint = difflib.get_close_matches(str(key), sorted(allowed), n=1)
                 did = f" (did you mean {hint[0]!r}?)" if hint else ""
-                problems.append(f"{where}.{key}: unknown key for a {kind} segment{did}")
+                problems.append(f"{here}.{key}: unknown key for a {kind} segment{did}")
                 continue
-            _check_value(allowed[key][1], value, f"{where}.{key}", problems)
+            _check_value(allowed[key][1], value, f"{here}.{key}", problems)
         for key, (required, _) in allowed.items():
             if required and key not in raw:
-                problems.append(f"{where}.{key}: required for a {kind} segment")
+                problems.append(f"{here}.{key}: required for a {kind} segment")
         segments.append(Segment(kind, {k: v for k, v in raw.items() if k != "type"}))
+    return segments
+
+
+def profile_from_mapping(
+    data: Any,
+    source: str = "<profile>",
+    max_torque: float | None = None,
+    max_inject: float | None = None,
+) -> Profile:
+    """Validate a parsed profile, collecting every problem into one ConfigError.
+
+    `max_torque` [N m] bounds the reference (the config's limit), `max_inject` [rad] the
+    measurement errors of an `inject` section; a profile's own `max_torque` can only lower it.
+    """
+    problems: list[str] = []
+    if not isinstance(data, Mapping):
+        raise ConfigError([f"a profile is a mapping, got {type(data).__name__}"], source)
+    for key in data:
+        if key not in PROFILE_KEYS:
+            hint = difflib.get_close_matches(str(key), sorted(PROFILE_KEYS), n=1)
+            problems.append(f"{key}: unknown key" + (f" (did you mean {hint[0]!r}?)" if hint else ""))
+    segments = _segments(data.get("segments"), "segments", problems)
+    segments_ok = not problems
+    inject: dict[str, tuple[Segment, ...]] = {}
+    clean_inject: list[str] = []  # channels whose segments are valid, to check length and peak
+    raw_inject = data.get("inject", {})
+    if not isinstance(raw_inject, Mapping):
+        problems.append(f"inject: expected a mapping of {'/'.join(INJECT_CHANNELS)} to segment lists")
+        raw_inject = {}
+    for channel, raw in raw_inject.items():
+        if channel not in INJECT_CHANNELS:
+            problems.append(f"inject.{channel}: not one of {', '.join(INJECT_CHANNELS)}")
+            continue
+        before = len(problems)
+        inject[str(channel)] = tuple(_segments(raw, f"inject.{channel}", problems))
+        if len(problems) == before:
+            clean_inject.append(str(channel))
     repeat = data.get("repeat", 1)
     if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 1:
         problems.append(f"repeat: expected an integer >= 1, got {repeat!r}")
         repeat = 1
+    elif repeat * max(1, len(segments)) > MAX_SEGMENT_INSTANCES:
+        # every segment compiles to at least one sample: bound the work and memory a request
+        # can ask for (a huge repeat also overflowed the duration; found by fuzzing)
+        problems.append(f"repeat: {repeat} x {len(segments)} segments exceeds {MAX_SEGMENT_INSTANCES}")
+        repeat = 1
     name = data.get("name", Path(source).stem)
-    if not isinstance(name, str):
-        problems.append(f"name: expected a string, got {name!r}")
+    if not isinstance(name, str) or not name:
+        problems.append(f"name: expected a non-empty string, got {name!r}")
         name = "profile"
     description = data.get("description", "")
     if not isinstance(description, str):
         problems.append("description: expected a string")
         description = ""
+    own_max = data.get("max_torque")
+    if own_max is not None:
+        _check_value("pos", own_max, "max_torque", problems)
+    one_pass = sum(s.duration for s in segments) if segments_ok else math.inf
+    for channel in clean_inject:
+        segs = inject[channel]
+        length = sum(s.duration for s in segs)
+        if length > one_pass + 1e-9:
+            problems.append(f"inject.{channel}: {length:g} s is longer than the segments' {one_pass:g} s")
+        if max_inject is not None and segs:
+            peak = float(np.max(np.abs(Profile("", "", segs)._compile(segs, 1000.0))))
+            if peak > max_inject:
+                problems.append(f"inject.{channel}: peak {peak:g} rad exceeds the allowed {max_inject:g} rad")
     if problems:
         raise ConfigError(problems, source)
-    profile = Profile(name, description, tuple(segments), repeat)
+    profile = Profile(name, description, tuple(segments), repeat, inject)
     if profile.duration > MAX_DURATION_S:
         raise ConfigError([f"total duration {profile.duration:.0f} s exceeds {MAX_DURATION_S} s"], source)
-    if max_torque is not None:
+    limit = max_torque
+    if own_max is not None:
+        limit = float(own_max) if limit is None else min(limit, float(own_max))
+    if limit is not None:
         peak = profile.peak()
-        if peak > max_torque:
-            raise ConfigError(
-                [f"peak reference {peak:.3f} N m exceeds limits.torque_max {max_torque} N m"],
-                source,
-            )
+        if peak > limit:
+            which = "limits.torque_max" if limit == max_torque else "the profile's max_torque"
+            problems.append(f"peak reference {peak:.3f} N m exceeds {which} {limit:g} N m")
+    if problems:
+        raise ConfigError(problems, source)
     return profile
 
 
-def load_profile(path: str | Path, max_torque: float | None = None) -> Profile:
+def load_profile(
+    path: str | Path, max_torque: float | None = None, max_inject: float | None = None
+) -> Profile:
     """Read and validate a profile file (yaml.safe_load only)."""
-    return profile_from_mapping(load_yaml(path), str(path), max_torque)
+    return profile_from_mapping(load_yaml(path), str(path), max_torque, max_inject)

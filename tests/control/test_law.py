@@ -172,3 +172,49 @@ def test_outputs_are_plain_floats() -> None:
     for name in ("tau_m", "tau_hat", "tau_dfm", "tau_mdob", "tau_tfob", "tau_kalman", "omega_m"):
         assert type(getattr(out, name)) is float, name
     assert type(s.tau_m) is float
+
+
+def test_feedback_delay_pairs_the_samples_with_the_command_held_while_they_were_taken() -> None:
+    """feedback_delay=1: the observers get the command before the last one (hand sequence)."""
+    from sea_daemon.control.estimators import tfob_step
+
+    for delay in (0, 1):
+        c = make_law(LawParams(dt=DT, estimator=Estimator.DFM, feedback_delay=delay))
+        s = law_init(c, 0.0, 0.0, 0.0)
+        cmds = []
+        for k in range(1, 6):
+            prev = s
+            s, o = law_step(c, s, LawInputs(k * DT, 1e-5 * k, 2e-4, math.nan, 3.0))
+            cmds.append(o.tau_m)
+            produced = prev.tau_m if delay == 0 else prev.tau_m_prev
+            _, mdob, tfob = tfob_step(c.obs, prev.obs, produced, o.omega_m, o.tau_dfm)
+            assert (o.tau_mdob, o.tau_tfob) == (mdob, tfob)
+            assert s.tau_m_prev == prev.tau_m
+        assert len(set(cmds)) > 1  # the commands differ, so the pairing is really tested
+
+
+def test_matched_velocity_filter_keeps_the_tfob_unbiased_at_20_hz() -> None:
+    """With the velocity low-pass F matched on the torque and DFM paths, TFOB = tau + (1 - Q F)
+    (DFM error): no bias from the motor dynamics even at 20 Hz, where F alone would cost ~0.5 Nm."""
+    rmse = {}
+    for tau_v in (0.0, 1.0 / (2 * math.pi * 100)):
+        c = make_law(LawParams(dt=DT, estimator=Estimator.DFM, velocity_tau=tau_v))
+        r = simulate(c, sine(3.0, 20.0), 1.0, model=M, dt=DT, offset_nm=0.0, **FINE)  # type: ignore[arg-type]
+        rmse[tau_v > 0] = r.rmse("tau_tfob", skip=0.5)
+        assert r.rmse("tau_mdob", skip=0.5) > 0.3  # the mDOB alone is Q (F) tau: the check has teeth
+    # what is left is the sampling (the mDOB sees the interval, the DFM the instant), not F
+    assert rmse[True] < 0.1
+    assert abs(rmse[True] - rmse[False]) < 0.02
+
+
+def test_velocity_filter_removes_the_slew_limit_cycle() -> None:
+    """Holding 2 Nm with TFOB 5 Hz and a 2000-count encoder: raw velocity limit-cycles through
+    the 4000 Nm/s slew limit; the default 100 Hz matched filter does not."""
+    out = {}
+    for hz in (0.0, 100.0):
+        tau_v = 1.0 / (2 * math.pi * hz) if hz else 0.0
+        c = make_law(LawParams(dt=DT, slew_rate=4000.0, velocity_tau=tau_v))
+        r = simulate(c, step_ref(2.0, 0.05), 1.5, model=M, dt=DT, offset_nm=1.0, offset_width_nm=0.3)  # type: ignore[arg-type]
+        out[hz] = float(np.std(r.tau_true[r.t > 0.7]))
+    assert out[0.0] > 0.2
+    assert out[100.0] < 0.05

@@ -94,7 +94,8 @@ def test_velocity_lowpass_reduces_motor_noise_part() -> None:
     raw = predict_tfob_rmse(M, 2 * math.pi * 5, **kw)  # type: ignore[arg-type]
     lp = predict_tfob_rmse(M, 2 * math.pi * 5, velocity_tau=0.002, **kw)  # type: ignore[arg-type]
     assert lp.motor_noise < raw.motor_noise
-    assert lp.offset == pytest.approx(raw.offset)
+    # the law matches F on the DFM path: the offset passes 1 - Q F, a little more than 1 - Q
+    assert raw.offset < lp.offset < 1.1 * raw.offset
 
 
 def test_prediction_agrees_with_simulation(bench_recording: Recording) -> None:

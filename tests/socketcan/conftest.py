@@ -15,6 +15,7 @@ import socket
 from collections.abc import Iterator
 from functools import cache
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -78,3 +79,40 @@ def _require_vcan() -> Iterator[None]:
 def vcan_channel() -> str:
     """The SocketCAN channel the tests use (vcan0, up)."""
     return CHANNEL
+
+
+@pytest.fixture(scope="session")
+def _bench_session(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    # Session fixtures are set up before the autouse skip above: check vcan here too, so that
+    # no process is started where the tests skip.
+    reason = vcan_unavailable_reason()
+    if reason is not None:
+        if vcan_required():
+            pytest.fail(f"vcan required here (SEA_VM_GUEST/SEA_REQUIRE_VCAN) but: {reason}")
+        pytest.skip(reason)
+    from socketcan_helpers import Bench, bench_overrides
+
+    folder = tmp_path_factory.mktemp("bench")
+    bench = Bench(folder, CHANNEL, bench_overrides(folder))
+    try:
+        yield bench
+    finally:
+        bench.close()
+
+
+@pytest.fixture
+def bench(_bench_session: Any, request: pytest.FixtureRequest) -> Iterator[Any]:
+    """`sea sim` + `sea daemon` (separate processes) on vcan0, reset to inactive and untripped."""
+    _bench_session.ensure()
+    yield _bench_session
+    rep = getattr(request.node, "rep_call", None)
+    if rep is not None and rep.failed:
+        print(_bench_session.logs())
+
+
+@pytest.hookimpl(wrapper=True, tryfirst=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Any:
+    rep = yield
+    if rep.when == "call":
+        item.rep_call = rep  # type: ignore[attr-defined]
+    return rep

@@ -3,9 +3,16 @@
 Per cycle, with inputs sampled at time ``t``:
 
 1. ``omega_m`` from the motor angle (backward difference over the measured interval, optional
-   low-pass; :mod:`sea_daemon.control.filters`);
+   low-pass F; :mod:`sea_daemon.control.filters`);
 2. ALL estimators (DFM, mDOB, TFOB, Kalman) so switching is bumpless and telemetry shows all.
-   Observers are driven by the command applied during the last interval (``state.tau_m``);
+   Observers are driven by the command that was HELD while the samples were taken: the last
+   one (``state.tau_m``) when the sensors are sampled at this cycle's start, the one before
+   (``state.tau_m_prev``) with ``feedback_delay = 1`` (the daemon: SYNC samples of cycle n are
+   read in cycle n+1). Pairing them with the newer command puts ``Q (1 - z^-1) u`` into the
+   estimate and halves the gain margin at omega_Q = 5 Hz (:mod:`.loop_analysis`). When F is on
+   it is applied to the torque and the DFM paths too (``Q`` becomes ``Q F`` in both halves of
+   the TFOB), so the estimate stays unbiased and complementary; F bounds the command kick one
+   encoder count causes, which an unfiltered F turns into a limit cycle through the slew limit;
 3. PD(+FF, +I) on the SELECTED estimate (or the torque sensor; if that sample is NaN the TFOB is
    used for the cycle and ``LawFlag.SENSOR_FALLBACK`` is set);
 4. bumpless transfer: on any change of configuration (estimator, omega_Q, gains, ...: a new
@@ -37,6 +44,7 @@ from sea_daemon.control.estimators import (
 )
 from sea_daemon.control.filters import (
     Discretization,
+    FilterState,
     VelocityCoeffs,
     VelocityState,
     velocity_coeffs,
@@ -107,7 +115,10 @@ class LawParams:
     ``velocity_tau`` velocity low-pass [s] (0 = raw difference); ``dfm`` stiffness/offset
     calibration (default ``K_s`` of the model, zero offset); ``kalman_noise`` (default from the
     encoder resolutions ``motor_counts_per_turn`` at the motor shaft and ``spring_bits``);
-    ``slew_rate`` command slew limit [Nm/s]; ``transfer_time`` bumpless-transfer decay [s].
+    ``slew_rate`` command slew limit [Nm/s]; ``transfer_time`` bumpless-transfer decay [s];
+    ``feedback_delay`` cycles between sampling the sensors and this law seeing the samples (the
+    daemon: 1, the SYNC of cycle n is read in cycle n+1): the observers then pair the samples
+    with the command that was held during the interval ending at the sampling instant.
     """
 
     model: SeaModel = PAPER_MODEL
@@ -123,6 +134,7 @@ class LawParams:
     spring_bits: int = 19
     slew_rate: float = 2000.0
     transfer_time: float = 0.05
+    feedback_delay: int = 0
 
     def __post_init__(self) -> None:
         """Validate once at configuration time."""
@@ -134,6 +146,8 @@ class LawParams:
             raise ValueError(f"transfer_time must be >= 0 s, got {self.transfer_time!r}")
         if not (self.velocity_tau >= 0.0):
             raise ValueError(f"velocity_tau must be >= 0 s, got {self.velocity_tau!r}")
+        if self.feedback_delay not in (0, 1):
+            raise ValueError(f"feedback_delay must be 0 or 1 cycles, got {self.feedback_delay!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -152,6 +166,7 @@ class LawCoeffs:
     slew_step: float
     transfer_decay: float
     tau_max: float
+    feedback_delay: int
 
 
 def make_law(params: LawParams, previous: LawCoeffs | None = None) -> LawCoeffs:
@@ -185,6 +200,7 @@ def make_law(params: LawParams, previous: LawCoeffs | None = None) -> LawCoeffs:
         slew_step=params.slew_rate * params.dt,
         transfer_decay=decay,
         tau_max=params.pd.tau_max,
+        feedback_delay=params.feedback_delay,
     )
 
 
@@ -200,13 +216,17 @@ class LawInputs(NamedTuple):
 
 
 class LawState(NamedTuple):
-    """Everything the law remembers between cycles; ``tau_m`` is the last (applied) command."""
+    """Everything the law remembers between cycles; ``tau_m`` is the last command (held by the
+    drive since this cycle's start), ``tau_m_prev`` the one before it [Nm]."""
 
     vel: VelocityState
     obs: TfobState
     kf: KalmanState
     pd: PdState
     tau_m: float
+    tau_m_prev: float
+    pre_tau: FilterState
+    pre_dfm: FilterState
     transfer: float
     config_id: int
     estimator: int
@@ -249,6 +269,9 @@ def law_init(
         kf=kalman_init(theta_m, tau_dfm),
         pd=pd_init(c.pd, tau_ref, tau_dfm),
         tau_m=tau_m_applied,
+        tau_m_prev=tau_m_applied,
+        pre_tau=FilterState(tau_m_applied, tau_m_applied),
+        pre_dfm=FilterState(tau_dfm, tau_dfm),
         transfer=0.0,
         config_id=c.config_id,
         estimator=c.estimator,
@@ -265,8 +288,20 @@ def law_step(c: LawCoeffs, s: LawState, inp: LawInputs) -> tuple[LawState, LawOu
     omega, vel = velocity_step(c.vel, s.vel, t, theta_m)
     tau_dfm = dfm(c.dfm, theta_s)
     applied = s.tau_m
-    obs, mdob, tfob = tfob_step(c.obs, s.obs, applied, omega, tau_dfm)
-    kf = kalman_step(c.kf, s.kf, applied, theta_m, tau_dfm)
+    produced = applied if c.feedback_delay == 0 else s.tau_m_prev  # held while sampled
+    lp = c.vel.lp
+    pre_tau = s.pre_tau
+    pre_dfm = s.pre_dfm
+    if lp is None:
+        obs, mdob, tfob = tfob_step(c.obs, s.obs, produced, omega, tau_dfm)
+    else:  # the velocity's low-pass F, matched on the torque and DFM paths: Q becomes Q F
+        tau_f = lp.b0 * produced + lp.b1 * pre_tau.u_prev - lp.a1 * pre_tau.y_prev
+        dfm_f = lp.b0 * tau_dfm + lp.b1 * pre_dfm.u_prev - lp.a1 * pre_dfm.y_prev
+        pre_tau = FilterState(produced, tau_f)
+        pre_dfm = FilterState(tau_dfm, dfm_f)
+        obs, mdob, tfob = tfob_step(c.obs, s.obs, tau_f, omega, dfm_f)
+        tfob += tau_dfm - dfm_f  # TFOB = Q F (tau_m - (J s + B) omega) + (1 - Q F) DFM
+    kf = kalman_step(c.kf, s.kf, produced, theta_m, tau_dfm)
     tau_kf = kf.tau_s
 
     flags = 0
@@ -323,6 +358,6 @@ def law_step(c: LawCoeffs, s: LawState, inp: LawInputs) -> tuple[LawState, LawOu
         slew = True
         flags |= _SLEW
     return (
-        LawState(vel, obs, kf, ps, u, transfer, c.config_id, est, slew),
+        LawState(vel, obs, kf, ps, u, applied, pre_tau, pre_dfm, transfer, c.config_id, est, slew),
         LawOutput(u, tau_hat, tau_dfm, mdob, tfob, tau_kf, kf.offset, tau_sensor, omega, est, flags),
     )

@@ -195,8 +195,14 @@ def predict_tfob_rmse(
     """
     tau_q = 1.0 / omega_q
     n = int(min(max(40.0 * tau_q / dt, 2000.0), 2_000_000.0))
-    # spring noise through 1 - Q
+    # spring noise through 1 - Q (1 - Q F with the law's matched velocity low-pass F)
     hp_n, hp_d = _coeffs_nd(q_complement(tau_q, dt, method))
+    if velocity_tau > 0.0:
+        qn, qd = _coeffs_nd(q_filter(tau_q, dt, method))
+        fn, fd = _coeffs_nd(q_filter(velocity_tau, dt, method))
+        qf_n = np.asarray(np.polymul(qn, fn), dtype=np.float64)
+        hp_d = np.asarray(np.polymul(qd, fd), dtype=np.float64)
+        hp_n = hp_d - qf_n
     var_s = (model.K_s * spring_encoder_step(spring_bits)) ** 2 / 12.0 + spring_noise_sd**2
     spring = var_s * _h2sq(hp_n, hp_d, n)
     # motor-angle noise through the differentiator (+ low-pass) and Q (J s + B)

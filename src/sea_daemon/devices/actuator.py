@@ -133,6 +133,8 @@ class Actuator:
             except FrameLengthError as exc:
                 c.bad_length += 1
                 c.last_error = str(exc)
+                if fid == self.codec.frame_id_of("ESTOP"):  # PROTOCOL.md 9: counted, and still stops
+                    self._on_estop(Estop(0, 0), now)
                 continue
             except SignalRangeError as exc:
                 c.bad_value += 1

@@ -15,6 +15,9 @@ import time
 from array import array
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 
 from sea_daemon.runtime.clock import Clock
 
@@ -70,21 +73,21 @@ class LoopStats:
         self.last_lateness = lateness
         self.last_work = work
 
-    def _series(self, which: array[float]) -> list[float]:
+    def _series(self, which: array[float]) -> np.ndarray[Any, np.dtype[np.float64]]:
         n = min(self.cycles, self.size)
-        return list(which[:n]) if self.cycles <= self.size else list(which)
+        return np.frombuffer(which, dtype=np.float64)[:n].copy()  # a copy: the loop keeps writing
 
     @staticmethod
-    def _dist(values: list[float]) -> Distribution:
-        if not values:
+    def _dist(values: np.ndarray[Any, np.dtype[np.float64]]) -> Distribution:
+        """Nearest-rank percentiles by `np.partition`, which releases the GIL: a pure-Python sort
+        of the 65536-cycle ring held it 10 to 30 ms, stalling the loop from the API thread."""
+        n = int(values.size)
+        if n == 0:
             return Distribution(0.0, 0.0, 0.0, 0.0, 0)
-        s = sorted(values)
-        n = len(s)
-
-        def q(p: float) -> float:
-            return s[min(n - 1, int(math.ceil(p * n)) - 1)] * 1e6
-
-        return Distribution(q(0.5), q(0.99), q(0.999), s[-1] * 1e6, n)
+        ranks = [min(n - 1, int(math.ceil(p * n)) - 1) for p in (0.5, 0.99, 0.999)]
+        part = np.partition(values, [*sorted(set(ranks)), n - 1])
+        q50, q99, q999 = (float(part[k]) * 1e6 for k in ranks)
+        return Distribution(q50, q99, q999, float(part[n - 1]) * 1e6, n)
 
     def lateness_dist(self) -> Distribution:
         """Wake-up lateness distribution of the recent cycles."""

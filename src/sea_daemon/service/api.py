@@ -3,44 +3,72 @@
 One server thread multiplexes every client with `selectors` on non-blocking sockets, so a slow
 or vanished client never blocks the loop or other clients: input lines are bounded, output is
 a bounded buffer, and a telemetry subscriber that cannot keep up has samples dropped and
-counted instead of an ever-growing queue. Requests that change the actuator run inside a
-control cycle (`Engine.submit`); every bad request gets a clear error and changes nothing.
+counted instead of an ever-growing queue. Requests that change the actuator are queued for
+the next control cycle and answered when the loop has run them (the server thread never waits
+on the loop); every bad request gets a clear error and changes nothing. TCP exists only when
+`api.tcp_port` is set: loopback only, and a connection must `auth` with `api.token` first.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import grp
+import hmac
+import ipaddress
 import logging
 import math
 import os
 import pwd
+import re
 import selectors
 import socket
 import struct
 import threading
+import time
+from array import array
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from sea_daemon.config import Config
+import numpy as np
+
+from sea_daemon.config import Config, ControlConfig
 from sea_daemon.control.law import Estimator
 from sea_daemon.control.safety import TripReason
 from sea_daemon.devices.actuator import Lifecycle
 from sea_daemon.errors import ApiError, ConfigError, SeaError
-from sea_daemon.profiles import profile_from_mapping
+from sea_daemon.profiles import ProfileMetrics, profile_from_mapping
 from sea_daemon.protocol.messages import DriveState
+from sea_daemon.runtime.loop import Distribution, LoopStats
 from sea_daemon.service import wire
-from sea_daemon.service.engine import ESTIMATORS, Engine
+from sea_daemon.service.engine import ESTIMATORS, Engine, Request
 from sea_daemon.service.recorder import CanRing, Recorder, run_directory
 from sea_daemon.service.telemetry import FIELDS, Cursor
 
 log = logging.getLogger(__name__)
 
 OUT_BUFFER_MAX = 1 << 20
+#: A client's requests wait (unread by the server) while this much of its output is unsent.
+OUT_BACKPRESSURE = 256 << 10
+#: A client that has sent this much without reading the answers is disconnected.
+INBUF_MAX = 4 * 65_536
+#: Requests answered per client per server turn (fairness between clients).
+LINES_PER_TURN = 32
 #: Telemetry is dropped (and counted) once this much output waits for a client to read it.
 TELEMETRY_BACKLOG_MAX = 64 << 10
 TELEMETRY_BATCH_MAX = 2000
+#: Loop timing percentiles in `status` are at most this old [s] (see `_loop_dists`).
+LOOP_STATS_MAX_AGE_S = 0.5
+#: A request the loop has not served in this long is answered with a timeout error [s].
+ENGINE_REPLY_TIMEOUT_S = 1.0
+#: Closing a recording (the writer finishing its backlog) may take this long [s].
+RECORDING_STOP_TIMEOUT_S = 60.0
+TOKEN_MIN_LENGTH = 16
+#: A profile may inject at most this fraction of limits.deflection_max as measurement error.
+INJECT_FRACTION_OF_DEFLECTION = 0.25
+LOOPBACK_HOST = "127.0.0.1"
 
 
 def default_socket_path() -> str:
@@ -60,12 +88,19 @@ def peer_credentials(sock: socket.socket) -> tuple[int, int, int]:
     return pid, uid, gid
 
 
+def token_matches(given: str, expected: str) -> bool:
+    """Constant-time token comparison (no early exit that would leak a prefix)."""
+    return bool(expected) and hmac.compare_digest(given.encode(), expected.encode())
+
+
 @dataclass(slots=True)
 class Client:
-    """One connected client's buffers and subscription."""
+    """One connected client's buffers, subscription and in-flight request."""
 
     sock: socket.socket
     uid: int
+    transport: str = "unix"
+    authed: bool = True
     inbuf: bytearray = field(default_factory=bytearray)
     outbuf: bytearray = field(default_factory=bytearray)
     cursor: Cursor | None = None
@@ -73,10 +108,52 @@ class Client:
     fields: tuple[int, ...] | None = None
     dropped: int = 0
     closing: bool = False
+    pending: Pending | None = None
+
+
+@dataclass(slots=True)
+class Pending:
+    """A request answered later: by the loop (an engine action) or at a profile's end."""
+
+    rid: int | None
+    deadline: float
+    request: Request | None = None
+    then: Callable[[Any], Any] | None = None
+    on_error: Callable[[], None] | None = None
+    wait_profile: bool = False
+
+
+class _WakingEvent(threading.Event):
+    """A request's done-event that also wakes the server's selector when the loop sets it."""
+
+    def __init__(self, wake: Callable[[], None]) -> None:
+        super().__init__()
+        self._wake = wake
+
+    def set(self) -> None:
+        super().set()
+        self._wake()
+
+
+class _Answered(Exception):
+    """Raised by an operation that already sent its own answer (and closed the connection)."""
+
+
+class _Later(Exception):
+    """Raised by an operation whose answer comes later (carries the Pending)."""
+
+    def __init__(self, pending: Pending) -> None:
+        super().__init__("deferred")
+        self.pending = pending
 
 
 class ApiServer:
-    """Serves the API for one engine until `stop` is called."""
+    """Serves the API for one engine until `stop` is called.
+
+    Requests that change the actuator become engine actions answered when the loop has run
+    them, so the server thread never waits on the loop: other clients are served meanwhile.
+    Each connection's requests are answered in order (one in flight per connection).
+    """
 
     def __init__(
         self,
@@ -86,6 +163,14 @@ class ApiServer:
         can_ring: CanRing | None = None,
         calibration_id: str = "",
     ) -> None:
+        if cfg.api.tcp_port and len(cfg.api.token) < TOKEN_MIN_LENGTH:
+            raise ConfigError(
+                [
+                    f"api.token: TCP (api.tcp_port {cfg.api.tcp_port}) needs a token of "
+                    f"{TOKEN_MIN_LENGTH}+ characters"
+                ],
+                "config",
+            )
         self.engine = engine
         self.cfg = cfg
         self.path = socket_path or cfg.api.socket_path or default_socket_path()
@@ -94,12 +179,25 @@ class ApiServer:
         self.selector = selectors.DefaultSelector()
         self.clients: dict[int, Client] = {}
         self.recorder: Recorder | None = None
+        self._stopping: Request | None = None  # a recording being closed, in its own thread
         self.last_recording: dict[str, Any] = {}
         self.requests = 0
         self.errors = 0
+        self.auth_failures = 0
+        self.tcp_port = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._allowed_gid = grp.getgrnam(cfg.api.group).gr_gid if cfg.api.group else None
+        # while a profile's recording runs: the engine's profiles_done count when it started
+        self._record_profile_from: int | None = None
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
+        self._woken = False
+        self.selector.register(self._wake_r, selectors.EVENT_READ, "wake")
+        self._tcp: socket.socket | None = None
+        if cfg.api.tcp_port:
+            self._tcp = self._listen_tcp(cfg.api.tcp_port)
         self._listener = self._listen()
 
     # -- set-up ------------------------------------------------------------------------------
@@ -115,6 +213,8 @@ class ApiServer:
             else:
                 probe.close()
                 raise SeaError(f"another daemon is already serving {path}")
+            finally:
+                probe.close()
         path.parent.mkdir(parents=True, exist_ok=True)
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         old = os.umask(0o117)
@@ -128,8 +228,24 @@ class ApiServer:
                 os.chown(path, -1, self._allowed_gid)
         sock.listen(16)
         sock.setblocking(False)
-        self.selector.register(sock, selectors.EVENT_READ, None)
+        self.selector.register(sock, selectors.EVENT_READ, "unix")
         log.info("API listening on %s (mode 0660)", path)
+        return sock
+
+    def _listen_tcp(self, port: int) -> socket.socket:
+        """Loopback-only TCP listener (the token was checked in __init__)."""
+        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind((LOOPBACK_HOST, port))
+        except OSError as exc:
+            sock.close()
+            raise SeaError(f"cannot listen on {LOOPBACK_HOST}:{port}: {exc.strerror}") from exc
+        sock.listen(16)
+        sock.setblocking(False)
+        self.tcp_port = sock.getsockname()[1]
+        self.selector.register(sock, selectors.EVENT_READ, "tcp")
+        log.info("API also on tcp %s:%d (loopback only, token required)", LOOPBACK_HOST, self.tcp_port)
         return sock
 
     def start(self) -> None:
@@ -140,59 +256,108 @@ class ApiServer:
     def stop(self) -> None:
         """Stop serving, close every client and remove the socket file."""
         self._stop.set()
+        self._wake()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+        if self._stopping is not None:
+            self._stopping.done.wait(30.0)
         if self.recorder is not None:
             self.recorder.stop()
             self.recorder = None
         for c in list(self.clients.values()):
             self._close(c)
-        with contextlib.suppress(OSError):
-            self.selector.unregister(self._listener)
-        self._listener.close()
+        for lsock in (self._listener, self._tcp):
+            if lsock is None:
+                continue
+            with contextlib.suppress(OSError, KeyError, ValueError):
+                self.selector.unregister(lsock)
+            lsock.close()
         with contextlib.suppress(FileNotFoundError):
             Path(self.path).unlink()
+        with contextlib.suppress(OSError, KeyError, ValueError):
+            self.selector.unregister(self._wake_r)
+        for fd in (self._wake_r, self._wake_w):
+            with contextlib.suppress(OSError):
+                os.close(fd)
         self.selector.close()
 
     # -- the server loop -----------------------------------------------------------------------
 
-    def serve(self) -> None:
-        """Multiplex clients until stopped."""
-        while not self._stop.is_set():
-            for key, mask in self.selector.select(timeout=0.01):
-                if key.data is None:
-                    self._accept()
-                    continue
-                client: Client = key.data
-                if mask & selectors.EVENT_READ:
-                    self._read(client)
-                if mask & selectors.EVENT_WRITE and not client.closing:
-                    self._flush(client)
-            self._push_telemetry()
-            if self.recorder is not None and self.engine.profile_done_event.is_set():
-                self._maybe_stop_profile_recording()
+    def _wake(self) -> None:
+        """Wake the server thread (called from the loop thread when it served a request)."""
+        if not self._woken:
+            self._woken = True
+            with contextlib.suppress(BlockingIOError, OSError):
+                os.write(self._wake_w, b"\0")
 
-    def _accept(self) -> None:
+    def serve(self) -> None:
+        """Multiplex clients until stopped; a bug in one turn is logged, never fatal to the API."""
+        busy: list[Client] = []
+        while not self._stop.is_set():
+            try:
+                busy = self._turn(busy)
+            except Exception:
+                log.exception("API: internal error in the server loop")
+                time.sleep(0.01)
+                busy = []
+
+    def _turn(self, busy: list[Client]) -> list[Client]:
+        """One turn: socket events, left-over lines, answers from the loop, telemetry."""
+        for key, mask in self.selector.select(timeout=0.0 if busy else 0.01):
+            if key.data == "wake":
+                self._woken = False
+                with contextlib.suppress(BlockingIOError, OSError):
+                    os.read(self._wake_r, 4096)
+                continue
+            if key.data in ("unix", "tcp"):
+                self._accept(key.fileobj, key.data)  # type: ignore[arg-type]
+                continue
+            client: Client = key.data
+            if mask & selectors.EVENT_READ:
+                self._read(client)
+            if mask & selectors.EVENT_WRITE and not client.closing:
+                self._flush(client)
+        for client in busy:  # lines left over from the last turn (fairness budget)
+            if not client.closing:
+                self._process_lines(client)
+        busy = [c for c in self.clients.values() if self._has_lines(c)]
+        self._complete_pending()
+        self._push_telemetry()
+        if self.recorder is not None and self._stopping is None:
+            self._maybe_stop_profile_recording()
+        return busy
+
+    def _accept(self, listener: socket.socket, transport: str) -> None:
         try:
-            sock, _ = self._listener.accept()
-        except BlockingIOError:
+            sock, addr = listener.accept()
+        except (BlockingIOError, InterruptedError):
             return
-        _, uid, gid = peer_credentials(sock)
-        if not self._allowed(uid, gid):
-            log.warning("API: refused a client with uid %d gid %d", uid, gid)
-            with contextlib.suppress(OSError):
-                sock.sendall(wire.encode_error(None, "forbidden", "peer credentials not allowed"))
-            sock.close()
-            return
+        if transport == "unix":
+            _, uid, gid = peer_credentials(sock)
+            if not self._allowed(uid, gid):
+                log.warning("API: refused a client with uid %d gid %d", uid, gid)
+                self._refuse(sock, "forbidden", "peer credentials not allowed")
+                return
+            authed = True
+        else:
+            uid = -1
+            if not ipaddress.ip_address(addr[0]).is_loopback:  # bound to loopback: belt and braces
+                self._refuse(sock, "forbidden", "TCP is for loopback clients only")
+                return
+            authed = False
         if len(self.clients) >= self.cfg.api.max_clients:
-            with contextlib.suppress(OSError):
-                sock.sendall(wire.encode_error(None, "busy", "too many clients"))
-            sock.close()
+            self._refuse(sock, "busy", "too many clients")
             return
         sock.setblocking(False)
-        client = Client(sock, uid)
+        client = Client(sock, uid, transport, authed)
         self.clients[sock.fileno()] = client
         self.selector.register(sock, selectors.EVENT_READ, client)
+
+    @staticmethod
+    def _refuse(sock: socket.socket, code: str, message: str) -> None:
+        with contextlib.suppress(OSError):
+            sock.sendall(wire.encode_error(None, code, message))
+        sock.close()
 
     def _allowed(self, uid: int, gid: int) -> bool:
         if uid in (0, os.geteuid()):
@@ -219,10 +384,44 @@ class ApiServer:
             self._close(client)
             return
         client.inbuf += data
-        while True:
+        self._process_lines(client)
+
+    @staticmethod
+    def _has_lines(client: Client) -> bool:
+        return (
+            client.pending is None
+            and not client.closing
+            and len(client.outbuf) < OUT_BACKPRESSURE
+            and b"\n" in client.inbuf
+        )
+
+    def _process_lines(self, client: Client) -> None:
+        """Answer the complete lines a client sent, in order, until one is answered later; at
+        most LINES_PER_TURN at a time, and none while its unread answers pile up, so one
+        client pipelining thousands of requests cannot starve the others (or the loop's GIL)."""
+        if len(client.inbuf) > INBUF_MAX:
+            self.errors += 1
+            client.inbuf.clear()
+            self._send(
+                client, wire.encode_error(None, "too_many", f"over {INBUF_MAX} bytes of unanswered requests")
+            )
+            client.closing = True
+            self._flush(client)
+            self._close(client)
+            return
+        budget = LINES_PER_TURN
+        while (
+            client.pending is None
+            and not client.closing
+            and budget > 0
+            and len(client.outbuf) < OUT_BACKPRESSURE
+        ):
+            budget -= 1
             nl = client.inbuf.find(b"\n")
             if nl < 0:
                 if len(client.inbuf) > wire.MAX_LINE_BYTES:
+                    self.requests += 1
+                    self.errors += 1
                     self._send(client, wire.encode_error(None, "too_large", "request line too long"))
                     client.inbuf.clear()
                     client.closing = True
@@ -232,45 +431,118 @@ class ApiServer:
             line = bytes(client.inbuf[:nl])
             del client.inbuf[: nl + 1]
             if line.strip():
-                self._send(client, self.handle_line(line, client))
+                reply = self.handle_line(line, client)
+                if reply:
+                    self._send(client, reply)
 
     def handle_line(self, line: bytes, client: Client | None = None) -> bytes:
-        """Answer one request line (never raises)."""
+        """Answer one request line (never raises); b"" when the answer comes later."""
         self.requests += 1
         rid: int | None = None
         try:
             rid, op, args = wire.parse_request(line)
+            if client is not None and not client.authed and op != "auth":
+                raise ApiError("unauthorized", "send auth with the token first")
             result = self._dispatch(op, args, client)
             return wire.encode_reply(rid, result)
-        except ApiError as exc:
-            self.errors += 1
-            return wire.encode_error(rid, exc.code, str(exc).split(": ", 1)[-1])
-        except ConfigError as exc:
-            self.errors += 1
-            return wire.encode_error(rid, "bad_profile", str(exc))
-        except (ValueError, TimeoutError) as exc:
-            self.errors += 1
-            return wire.encode_error(rid, "refused", str(exc))
+        except _Answered:
+            return b""
+        except _Later as later:
+            later.pending.rid = rid
+            if client is None:  # no connection to answer on later: wait here (tests, tools)
+                return self._wait_here(later.pending)
+            client.pending = later.pending
+            return b""
         except Exception as exc:
-            self.errors += 1
-            log.exception("API: internal error")
-            return wire.encode_error(rid, "internal", f"{type(exc).__name__}: {exc}")
+            return self._error_reply(rid, exc)
+
+    def _error_reply(self, rid: int | None, exc: BaseException) -> bytes:
+        self.errors += 1
+        if isinstance(exc, ApiError):
+            return wire.encode_error(rid, exc.code, str(exc).split(": ", 1)[-1])
+        if isinstance(exc, ConfigError):
+            return wire.encode_error(rid, "bad_profile", str(exc))
+        if isinstance(exc, ValueError | TimeoutError):
+            return wire.encode_error(rid, "refused", str(exc))
+        log.error("API: internal error", exc_info=exc)
+        return wire.encode_error(rid, "internal", f"{type(exc).__name__}: {exc}")
+
+    def _wait_here(self, p: Pending) -> bytes:
+        while not self._ready(p, time.monotonic()):
+            time.sleep(0.001)
+        return self._answer(p)
+
+    def _ready(self, p: Pending, now: float) -> bool:
+        if p.request is not None:
+            return p.request.done.is_set() or now >= p.deadline
+        return self.engine.profile_done_event.is_set() or now >= p.deadline
+
+    def _answer(self, p: Pending) -> bytes:
+        try:
+            if p.wait_profile:
+                return wire.encode_reply(p.rid, self._profile_wait_result())
+            req = p.request
+            assert req is not None
+            if not req.done.is_set():
+                raise TimeoutError("the control loop did not answer in time")
+            if req.error is not None:
+                raise req.error
+            result = p.then(req.result) if p.then is not None else req.result
+            return wire.encode_reply(p.rid, result)
+        except Exception as exc:
+            if p.on_error is not None:
+                p.on_error()
+            return self._error_reply(p.rid, exc)
+
+    def _complete_pending(self) -> None:
+        now = time.monotonic()
+        for client in list(self.clients.values()):
+            p = client.pending
+            if p is None or not self._ready(p, now):
+                continue
+            client.pending = None
+            self._send(client, self._answer(p))
+            if client.sock.fileno() >= 0:
+                self._process_lines(client)
+
+    def _engine(
+        self,
+        action: Callable[[float], Any],
+        then: Callable[[Any], Any] | None = None,
+        on_error: Callable[[], None] | None = None,
+    ) -> Any:
+        """Queue `action` for the next cycle; its answer is sent when the loop has run it."""
+        req = Request(action, done=_WakingEvent(self._wake))
+        self.engine.requests.put(req)
+        raise _Later(Pending(None, time.monotonic() + ENGINE_REPLY_TIMEOUT_S, req, then, on_error))
+
+    def _profile_wait_result(self) -> dict[str, Any]:
+        e = self.engine
+        return {
+            "done": e.profile_done_event.is_set(),
+            "profiles_done": e.profiles_done,
+            "last_profile": e.last_profile,
+        }
 
     # -- operations ----------------------------------------------------------------------------
 
     def _dispatch(self, op: str, args: dict[str, Any], client: Client | None) -> Any:
         e = self.engine
         lim = self.cfg.limits
+        if op == "ping":
+            return "pong"
+        if op == "auth":
+            return self._auth(args["token"], client)
         if op == "status":
             return self.status()
         if op == "enable":
-            return e.submit(e.do_enable)
+            return self._engine(e.do_enable)
         if op == "disable":
-            return e.submit(e.do_disable)
+            return self._engine(e.do_disable)
         if op == "estop":
-            return e.submit(e.do_estop)
+            return self._engine(e.do_estop)
         if op == "clear":
-            return e.submit(e.do_clear)
+            return self._engine(e.do_clear)
         if op == "set_torque":
             value, hold = args["value"], args["hold"]
             if abs(value) > lim.torque_max:
@@ -282,31 +554,41 @@ class ApiServer:
                     "out_of_range",
                     f"hold {hold} s exceeds limits.command_hold_max {lim.command_hold_max} s",
                 )
-            return e.submit(e.do_set_torque(value, hold))
+            return self._engine(e.do_set_torque(value, hold))
         if op == "run_profile":
             return self._run_profile(args)
         if op == "stop_profile":
-            return e.submit(e.do_stop_profile)
+            return self._engine(e.do_stop_profile)
         if op == "wait_profile":
-            done = e.profile_done_event.wait(args.get("timeout", 0.0))
-            return {"done": done, "profiles_done": e.profiles_done}
+            timeout = args.get("timeout", 0.0)
+            if e.profile_done_event.is_set() or timeout <= 0:
+                return self._profile_wait_result()
+            raise _Later(Pending(None, time.monotonic() + timeout, wait_profile=True))
         if op == "set_estimator":
-            return e.submit(e.reconfigure(estimator=ESTIMATORS[args["estimator"]]))
+            return self._engine(e.reconfigure(estimator=ESTIMATORS[args["estimator"]]))
         if op == "set_omega_q":
             hz = args["hz"]
-            nyquist = e.rate_hz / 2.0
-            if hz >= 0.45 * e.rate_hz:
+            lo, hi = _bounds("omega_q_hz")
+            hi = min(hi, 0.45 * e.rate_hz)
+            if not lo <= hz <= hi:
                 raise ApiError(
                     "out_of_range",
-                    f"omega_q {hz} Hz must stay below {0.45 * e.rate_hz:.0f} Hz (Nyquist {nyquist:.0f} Hz)",
+                    f"omega_q {hz} Hz outside [{lo:g}, {hi:g}] Hz (the control.omega_q_hz bounds, "
+                    f"and below 0.45 x the {e.rate_hz:.0f} Hz loop rate)",
                 )
-            return e.submit(e.reconfigure(omega_q=2.0 * math.pi * hz))
+            return self._engine(e.reconfigure(omega_q=2.0 * math.pi * hz))
         if op == "set_gains":
             if not args:
                 raise ApiError("bad_args", "set_gains: give kp and/or kd")
+            for name, value in args.items():
+                lo, hi = _bounds(name)
+                if not lo <= value <= hi:
+                    raise ApiError(
+                        "out_of_range", f"{name} {value} outside the control.{name} bounds [{lo:g}, {hi:g}]"
+                    )
             pd = e.coeffs.params.pd
             new_pd = type(pd)(**{**_fields(pd), **args})
-            return e.submit(e.reconfigure(pd=new_pd))
+            return self._engine(e.reconfigure(pd=new_pd))
         if op == "subscribe":
             if client is None:
                 raise ApiError("bad_request", "subscribe needs a connection")
@@ -321,34 +603,63 @@ class ApiServer:
             return self._record_stop()
         raise ApiError("unknown_op", op)  # pragma: no cover - parse_request checked it
 
+    def _auth(self, token: str, client: Client | None) -> Any:
+        if client is None or client.transport == "unix":
+            return "ok"  # Unix clients are authenticated by their peer credentials
+        if not token_matches(token, self.cfg.api.token):
+            self.auth_failures += 1
+            log.warning("API: TCP client gave a wrong token (%d failures)", self.auth_failures)
+            self.errors += 1
+            self._send(client, wire.encode_error(None, "forbidden", "wrong token"))
+            client.closing = True  # one guess per connection
+            self._close(client)
+            raise _Answered()
+        client.authed = True
+        return "ok"
+
     def _run_profile(self, args: dict[str, Any]) -> Any:
         e = self.engine
-        source = args.get("source", "<api>")
-        profile = profile_from_mapping(args["profile"], str(source), self.cfg.limits.torque_max)
+        source = args.get("source") or "<api>"
+        spec = args["profile"]
+        max_inject = INJECT_FRACTION_OF_DEFLECTION * self.cfg.limits.deflection_max
+        profile = profile_from_mapping(spec, str(source), self.cfg.limits.torque_max, max_inject)
+        if e.actuator.state is not Lifecycle.ACTIVE:
+            raise ApiError("refused", f"actuator is {e.actuator.state.value}: enable it first")
+        if e.profile_start >= 0:
+            raise ApiError("busy", f"profile {e.profile_name} is running: stop it first")
         reference = profile.compile(e.rate_hz)
+        inject = profile.compile_inject(e.rate_hz)
+        metrics = ProfileMetrics(profile.name, profile.spans(e.rate_hz))
         recording = None
         if args.get("record"):
-            recording = self._record_start(f"{profile.name}-{_stamp()}", profile=profile.name)
-            self._record_for_profile = True
-        try:
-            result = e.submit(e.do_run_profile(profile.name, reference))
-        except Exception:
-            if recording is not None:
-                self._record_stop()
-            raise
-        return {
-            "started": result,
-            "name": profile.name,
-            "duration": profile.duration,
-            "recording": recording,
-        }
+            recording = self._record_start(
+                f"{_safe(profile.name)}-{_stamp()}",
+                profile=profile.name,
+                more={"profile_spec": spec, "profile_source": str(source)},
+            )
+            self._record_profile_from = e.profiles_done
 
-    _record_for_profile = False
+        def then(result: Any) -> Any:
+            return {
+                "started": result,
+                "name": profile.name,
+                "duration": profile.duration,
+                "cycles": len(reference),
+                "recording": recording,
+            }
+
+        def on_error() -> None:
+            if recording is not None and self.recorder is not None:
+                self._record_profile_from = None
+                self._begin_record_stop()
+
+        return self._engine(e.do_run_profile(profile.name, reference, inject, metrics), then, on_error)
 
     def _maybe_stop_profile_recording(self) -> None:
-        if self._record_for_profile and self.engine.profile_start < 0:
-            self._record_for_profile = False
-            self._record_stop()
+        start = self._record_profile_from
+        if start is not None and self.engine.profiles_done > start:  # that profile has ended
+            self._record_profile_from = None
+            self._begin_record_stop(loop_metrics=self.engine.last_profile)
 
     def _subscribe(self, client: Client, args: dict[str, Any]) -> Any:
         rate = min(args["rate_hz"], self.cfg.api.telemetry_max_hz, self.engine.rate_hz)
@@ -356,8 +667,8 @@ class ApiServer:
         idx: tuple[int, ...] | None = None
         if names is not None:
             unknown = [n for n in names if n not in FIELDS]
-            if unknown:
-                raise ApiError("bad_args", f"unknown telemetry fields {unknown}")
+            if unknown or not names:
+                raise ApiError("bad_args", f"unknown telemetry fields {unknown}; known: {', '.join(FIELDS)}")
             idx = tuple(FIELDS.index(n) for n in names)
         client.cursor = self.engine.telemetry.cursor(from_now=True)
         client.decimation = max(1, round(self.engine.rate_hz / rate))
@@ -365,36 +676,84 @@ class ApiServer:
         client.dropped = 0
         return {"fields": list(names or FIELDS), "rate_hz": self.engine.rate_hz / client.decimation}
 
-    def _record_start(self, name: str | None, profile: str = "") -> Any:
+    def _record_start(self, name: str | None, profile: str = "", more: dict[str, Any] | None = None) -> Any:
         if self.recorder is not None:
             raise ApiError("busy", f"already recording to {self.recorder.directory}")
         run_name = name or f"run-{_stamp()}"
         directory = run_directory(self.cfg.recording.directory, run_name)
+        e = self.engine
+        major, minor = e.codec.protocol_version
         rec = Recorder(
             directory,
-            self.engine.telemetry,
+            e.telemetry,
             self.can_ring,
             self.cfg,
             extra_meta={
                 "calibration_id": self.calibration_id,
+                "protocol_version": f"{major}.{minor}",
+                "api_version": wire.VERSION,
                 "profile": profile,
-                "rate_hz": self.engine.rate_hz,
-                "estimator": Estimator(self.engine.coeffs.estimator).name,
-                "omega_q_hz": self.engine.coeffs.params.omega_q / (2 * math.pi),
+                "rate_hz": e.rate_hz,
+                "bus": {"interface": e.bus.interface, "channel": e.bus.channel},
+                "estimator": Estimator(e.coeffs.estimator).name.lower(),
+                "omega_q_hz": e.coeffs.params.omega_q / (2 * math.pi),
+                "kp": e.coeffs.params.pd.kp,
+                "kd": e.coeffs.params.pd.kd,
+                "feedforward": e.coeffs.params.pd.feedforward,
+                **(more or {}),
             },
             can_format=self.cfg.recording.can_log_format,
+            buffer_cycles=self.cfg.recording.buffer_cycles,
+            channel=str(e.bus.channel),
+            writer="process",  # formatting in a process of its own: the loop keeps the GIL
         )
         rec.start()
         self.recorder = rec
         return {"directory": str(directory)}
 
     def _record_stop(self) -> Any:
+        """The record_stop op: answered when the recording is closed."""
         if self.recorder is None:
             raise ApiError("not_recording", "no recording in progress")
-        summary = self.recorder.stop()
-        self.recorder = None
-        self.last_recording = summary
-        return summary
+        req = self._begin_record_stop()
+        raise _Later(Pending(None, time.monotonic() + RECORDING_STOP_TIMEOUT_S, req))
+
+    def _begin_record_stop(self, loop_metrics: dict[str, Any] | None = None) -> Request:
+        """Close the recording in a thread of its own (the writer may have seconds of backlog to
+        write: no client waits for that but the one asking); its Request is done when closed."""
+        assert self.recorder is not None
+        req = self._stopping
+        if req is None:
+            rec = self.recorder
+            self._record_profile_from = None
+            req = Request(lambda _now: None, done=_WakingEvent(self._wake))
+            self._stopping = req
+
+            def close(req: Request = req) -> None:
+                try:
+                    req.result = rec.stop({"loop_metrics": loop_metrics} if loop_metrics else {})
+                    self.last_recording = req.result
+                except Exception as exc:  # pragma: no cover - stop() catches its I/O errors
+                    req.error = exc
+                finally:
+                    self.recorder = None
+                    self._stopping = None
+                    req.done.set()
+
+            threading.Thread(target=close, name="sea-rec-stop", daemon=True).start()
+        return req
+
+    _loop_cache: tuple[float, LoopStats, Distribution, Distribution] | None = None
+
+    def _loop_dists(self, stats: LoopStats) -> tuple[Distribution, Distribution]:
+        """Lateness and work distributions, recomputed at most every LOOP_STATS_MAX_AGE_S: they
+        cover the last 65536 cycles, sorting them costs ~1 ms, and a dashboard asks at 10 Hz."""
+        now = time.monotonic()
+        cached = self._loop_cache
+        if cached is None or cached[1] is not stats or now - cached[0] > LOOP_STATS_MAX_AGE_S:
+            cached = (now, stats, _dist_us(stats, stats.lateness), _dist_us(stats, stats.work))
+            self._loop_cache = cached
+        return cached[2], cached[3]
 
     def status(self) -> dict[str, Any]:
         """A snapshot for `sea status` and the dashboard (read without stopping the loop)."""
@@ -404,6 +763,7 @@ class ApiServer:
         latest = e.telemetry.latest()
         latched = e.safety.latched
         params = e.coeffs.params
+        lim = self.cfg.limits
         out: dict[str, Any] = {
             "lifecycle": act.state.value,
             "actuator_error": act.error,
@@ -427,7 +787,9 @@ class ApiServer:
             "time": e.now,
             "profile": e.profile_name if e.profile_start >= 0 else None,
             "profile_progress": _progress(e),
-            "recording": None if self.recorder is None else self.recorder.summary(),
+            "recording": None
+            if self.recorder is None
+            else {**self.recorder.summary(), "stopping": self._stopping is not None},
             "last_recording": self.last_recording or None,
             "torque_sensor": act.tsensor.present,
             "events": [f"{t:.3f} {text}" for t, text in e.events[-10:]],
@@ -452,11 +814,39 @@ class ApiServer:
                 "sent": e.bus.sent,
                 "state": e.bus.state,
                 "error": e.bus_error,
+                "send_errors": e.send_errors,
+                "bitrate": self.cfg.bus.bitrate,
+                "node_ids": {
+                    "drive": self.cfg.bus.node_ids.drive,
+                    "spring": self.cfg.bus.node_ids.spring,
+                    "tsensor": self.cfg.bus.node_ids.tsensor,
+                },
             },
-            "api": {"clients": len(self.clients), "requests": self.requests, "errors": self.errors},
+            "limits": {
+                "torque_max": lim.torque_max,
+                "torque_slew": lim.torque_slew,
+                "deflection_max": lim.deflection_max,
+                "motor_velocity_max_motor": lim.motor_velocity_max_motor,
+                "sample_age_max": lim.sample_age_max,
+                "sensor_disagreement_max": lim.sensor_disagreement_max,
+            },
+            "last_profile": e.last_profile,
+            "api": {
+                "version": wire.VERSION,
+                "clients": len(self.clients),
+                "requests": self.requests,
+                "errors": self.errors,
+                "auth_failures": self.auth_failures,
+                "tcp_port": self.tcp_port or None,
+                "subscribers": [
+                    {"transport": c.transport, "rate_hz": e.rate_hz / c.decimation, "dropped": c.dropped}
+                    for c in self.clients.values()
+                    if c.cursor is not None
+                ],
+            },
         }
         if stats is not None:
-            lat, work = stats.lateness_dist(), stats.work_dist()
+            lat, work = self._loop_dists(stats)
             out["loop"] = {
                 "lateness_us": {
                     "p50": lat.p50_us,
@@ -527,16 +917,44 @@ class ApiServer:
 
     def _close(self, client: Client) -> None:
         fd = client.sock.fileno()
+        client.pending = None
+        client.closing = True
         self.clients.pop(fd, None)
         with contextlib.suppress(KeyError, ValueError, OSError):
             self.selector.unregister(client.sock)
         client.sock.close()
 
 
-def _fields(obj: Any) -> dict[str, Any]:
-    import dataclasses
+def _dist_us(stats: LoopStats, series: array[float]) -> Distribution:
+    """LoopStats' percentiles computed by numpy, which releases the GIL: the pure-Python sort of
+    65536 cycles held it ~10 ms per status call, so every `status` caused loop overruns."""
+    n = min(stats.cycles, stats.size)
+    if n == 0:
+        return Distribution(0.0, 0.0, 0.0, 0.0, 0)
+    v = np.sort(np.frombuffer(series, dtype=np.float64)[:n])  # a copy: the loop keeps writing
 
+    def q(p: float) -> float:
+        return float(v[min(n - 1, math.ceil(p * n) - 1)]) * 1e6
+
+    return Distribution(q(0.5), q(0.99), q(0.999), float(v[-1]) * 1e6, n)
+
+
+def _fields(obj: Any) -> dict[str, Any]:
     return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+
+
+def _bounds(name: str) -> tuple[float, float]:
+    """The schema's inclusive range of a `control` key: the API stays within the config's bounds."""
+    meta = {f.name: f.metadata for f in dataclasses.fields(ControlConfig)}[name]
+    lo = -math.inf if meta["lo"] is None else float(meta["lo"])
+    hi = math.inf if meta["hi"] is None else float(meta["hi"])
+    return lo, hi
+
+
+def _safe(name: str) -> str:
+    """A profile name made fit for a run folder name."""
+    cleaned = re.sub(r"[^A-Za-z0-9_.-]+", "-", name).strip("-.") or "profile"
+    return cleaned[:60]
 
 
 def _progress(e: Engine) -> float | None:
@@ -553,9 +971,8 @@ def _enum_name(enum: Any, value: int) -> str:
 
 
 def _stamp() -> str:
-    import time
-
-    return time.strftime("%Y%m%d-%H%M%S")
+    now = time.time()
+    return time.strftime("%Y%m%d-%H%M%S", time.localtime(now)) + f".{int(now * 1000) % 1000:03d}"
 
 
 __all__ = ["ApiServer", "TripReason", "default_socket_path", "peer_credentials"]

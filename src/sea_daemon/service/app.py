@@ -33,10 +33,13 @@ from sea_daemon.runtime.rt import RealtimeReport, apply_realtime
 from sea_daemon.service.api import ApiServer
 from sea_daemon.service.engine import Engine
 from sea_daemon.service.recorder import CanRing
+from sea_daemon.service.telemetry import FIELDS
 
 log = logging.getLogger(__name__)
 
-CONFIGURE_WAIT_S = 3.0
+#: How long boards may take to answer the version request (asked again every 0.5 s meanwhile).
+CONFIGURE_WAIT_S = 10.0
+LOOP_START_WAIT_S = 60.0
 
 
 def codec_for(cfg: Config) -> Codec:
@@ -77,6 +80,7 @@ class Daemon:
     socket_path: str | None = None
     rate_hz: float | None = None
     calibration_id: str = ""
+    force_calibration: bool = False
     engine: Engine | None = None
     api: ApiServer | None = None
     bus: CanBus | None = None
@@ -94,6 +98,13 @@ class Daemon:
         """Ordered start; raises a SeaError subclass (with its exit code) on failure."""
         cfg = self.cfg
         codec = codec_for(cfg)
+        if cfg.calibration:
+            # refuses a foreign or stale calibration (CalibrationError) unless forced
+            from sea_daemon.calibration.store import apply_calibration
+
+            force = self.force_calibration
+            cfg, cal = apply_calibration(cfg, cfg.calibration, codec.protocol_version, force=force)
+            self.cfg, self.calibration_id = cfg, cal.id
         if self.sim:
             self._start_sim(codec)
         self.bus = CanBus(
@@ -101,9 +112,15 @@ class Daemon:
             self.channel,
             cfg.bus.bitrate,
             receive_buffer_bytes=cfg.bus.receive_buffer_bytes,
+            raw=self._loopback() if self.interface == "loopback" else None,
         )
         engine = Engine(cfg, codec, self.bus, self.rate_hz)
         self.engine = engine
+        engine.telemetry.prefill(len(FIELDS))  # the ring's memory up front: RSS flat from start
+        bus = self.bus
+        # SocketCAN: kernel receive filters, frames of other ids never reach the loop (error
+        # frames do); other backends deliver everything and the actuator counts unknown ids
+        bus.set_receive_ids(engine.actuator.receive_ids())
         can_ring = CanRing(4096)
         engine.on_frames = can_ring.push
         stats = LoopStats()
@@ -113,6 +130,7 @@ class Daemon:
             engine.lateness = stats.last_lateness
             engine.work = stats.last_work
             engine.consecutive_overruns = stats.consecutive_overruns
+            engine.bus_off = bus.bus_off  # from error frames drained in the previous cycle
             engine.cycle(now, period)
 
         rt = cfg.loop.realtime
@@ -121,9 +139,26 @@ class Daemon:
         )
         self._loop_thread = threading.Thread(target=self._run_loop, name="sea-loop", daemon=True)
         self._loop_thread.start()
-        engine.submit(engine.actuator.configure, timeout=2.0)
+        # The loop's real-time set-up (mlockall of the whole process) can take seconds on a slow
+        # or emulated machine: wait for the loop to take the request, not a fixed 2 s.
+        engine.submit(engine.actuator.configure, timeout=None)
+        deadline = time.monotonic() + LOOP_START_WAIT_S
+        while engine.actuator.state is Lifecycle.UNCONFIGURED and time.monotonic() < deadline:
+            if not self._loop_thread.is_alive():
+                raise DeviceError(f"control loop died at start: {self._loop_error!r}")
+            time.sleep(0.01)
+        if engine.actuator.state is Lifecycle.UNCONFIGURED:
+            raise DeviceError(f"control loop did not start within {LOOP_START_WAIT_S:.0f} s")
         deadline = time.monotonic() + CONFIGURE_WAIT_S
-        while engine.actuator.state is Lifecycle.CONFIGURING and time.monotonic() < deadline:
+        act = engine.actuator
+        while time.monotonic() < deadline:
+            if act.state is Lifecycle.ERROR and act.error.startswith("no VERSION answer"):
+                # boards still booting (or a slow bus): ask again until the deadline
+                engine.submit(act.configure, timeout=None)
+                while act.state is Lifecycle.ERROR and time.monotonic() < deadline:
+                    time.sleep(0.01)
+            elif act.state is not Lifecycle.CONFIGURING:
+                break
             time.sleep(0.01)
         if engine.actuator.state is not Lifecycle.INACTIVE:
             raise DeviceError(f"boards not ready: {engine.actuator.error or engine.actuator.state.value}")
@@ -143,15 +178,33 @@ class Daemon:
         from sea_daemon.sim.bench import SimulatedSea
         from sea_daemon.sim.runner import run_realtime
 
-        self._sim_bus = can.Bus(interface="virtual", channel=self.channel, ignore_config=True)
+        if self.interface == "loopback":
+            self._sim_bus = self._loopback()
+        else:
+            self._sim_bus = can.Bus(interface="virtual", channel=self.channel, ignore_config=True)
         sim = SimulatedSea(self.cfg, self._sim_bus, codec, None, start_time=MonotonicClock().now())
-        self._sim_thread = threading.Thread(
-            target=run_realtime,
-            args=(sim, MonotonicClock(), self._sim_stop),
-            name="sea-sim",
-            daemon=True,
-        )
+        priority = self.cfg.loop.realtime.sched_fifo_priority - 1
+
+        def serve() -> None:
+            # the simulated boards answer within the loop's cycle only if the kernel runs them
+            # promptly: SCHED_FIFO just below the loop when permitted (measured: lateness p99
+            # 2.3-3.7 ms -> 0.58 ms on this project's 2-vCPU machines); else stay as we are
+            if priority > 0:
+                with contextlib.suppress(OSError, AttributeError):
+                    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            run_realtime(sim, MonotonicClock(), self._sim_stop)
+
+        self._sim_thread = threading.Thread(target=serve, name="sea-sim", daemon=True)
         self._sim_thread.start()
+
+    def _loopback(self) -> can.BusABC:
+        """An in-process `LoopbackBus` on this daemon's channel: `sea daemon --sim`'s bus.
+
+        python-can's `virtual` bus deep-copies every frame and shares its queue locks with the
+        simulator thread: the loop's work per cycle was 143 us p50 on it, 73 us on the loopback."""
+        from sea_daemon.sim.loopback import LoopbackBus
+
+        return LoopbackBus(self.channel)
 
     def _run_loop(self) -> None:
         assert self.loop is not None
@@ -168,10 +221,12 @@ class Daemon:
         self.shutdown.wait(duration)
 
     def stop(self, estop: bool = False) -> None:
-        """Reverse stop: API, then zero torque + disable (+ ESTOP), loop, bus, simulator."""
-        if self.api is not None:
-            self.api.stop()
-            self.api = None
+        """Stop: zero torque + disable (+ ESTOP) first, then API, loop, bus, simulator.
+
+        The safe command goes out before anything slow (closing clients and recordings took up to
+        0.3 s), so a SIGTERM never leaves torque applied while the daemon tidies up.
+        """
+        sd_notify("STOPPING=1")
         engine = self.engine
         loop_alive = self._loop_thread is not None and self._loop_thread.is_alive()
         if engine is not None and loop_alive:
@@ -187,6 +242,9 @@ class Daemon:
                     self.bus.send(fid, data)
                 fid, data = engine.actuator.estop_frame(3)
                 self.bus.send(fid, data)
+        if self.api is not None:
+            self.api.stop()
+            self.api = None
         self.stop_event.set()
         if self._loop_thread is not None:
             self._loop_thread.join(timeout=2.0)

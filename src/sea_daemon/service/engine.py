@@ -47,6 +47,7 @@ from sea_daemon.control.safety import (
 )
 from sea_daemon.devices.actuator import Actuator, Lifecycle
 from sea_daemon.errors import BusError
+from sea_daemon.profiles import ProfileMetrics
 from sea_daemon.protocol.codec import Codec
 from sea_daemon.protocol.messages import DriveState, EstopReason
 from sea_daemon.runtime.loop import LoopStats
@@ -57,6 +58,28 @@ log = logging.getLogger(__name__)
 ESTIMATORS = {"dfm": Estimator.DFM, "tfob": Estimator.TFOB, "kalman": Estimator.KALMAN}
 LIFECYCLE_INDEX = {state: i for i, state in enumerate(Lifecycle)}
 MAX_REQUESTS_PER_CYCLE = 16
+#: Error classes in the id of a SocketCAN error frame (linux/can/error.h).
+CAN_ERR_BUSOFF = 0x040
+CAN_ERR_RESTARTED = 0x100
+#: How long a DRIVE_FAULT clear waits for the drive to leave FAULT after the ClearFault pulse [s].
+DRIVE_CLEAR_WAIT_S = 0.2
+# trips after which the drive and the motor encoder still work, so `drive.safe_state: damping`
+# can brake the motor (tau = -gain * omega); every other trip (stale or stuck samples, drive
+# fault, bus trouble, overruns, e-stop) disables, because a damping command could not be trusted
+DAMPABLE_TRIPS = frozenset(
+    {
+        TripReason.COMMAND_NOT_FINITE,
+        TripReason.TORQUE_COMMAND_LIMIT,
+        TripReason.TORQUE_SLEW_LIMIT,
+        TripReason.TORQUE_SATURATED_TOO_LONG,
+        TripReason.SPRING_DEFLECTION_LIMIT,
+        TripReason.MOTOR_VELOCITY_LIMIT,
+        TripReason.OUTPUT_POSITION_WINDOW,
+        TripReason.DFM_SENSOR_DISAGREE,
+        TripReason.ESTIMATE_SENSOR_DISAGREE,
+        TripReason.COMMAND_EXPIRED,
+    }
+)
 
 
 def law_params(cfg: Config, rate_hz: float | None = None) -> LawParams:
@@ -91,6 +114,7 @@ def law_params(cfg: Config, rate_hz: float | None = None) -> LawParams:
         motor_counts_per_turn=float(a.motor_encoder_counts_per_turn),
         spring_bits=a.spring_encoder_bits,
         slew_rate=lim.torque_slew,
+        feedback_delay=1,  # the samples of cycle n's SYNC are read in cycle n+1
     )
 
 
@@ -147,6 +171,7 @@ class Engine:
         self.safety_inputs: SafetyInputs | None = None
         self.trip_time = 0.0
         self.trip_detail = ""
+        self.damping = False  # braking in the damping safe state after a trip
         self.telemetry = TelemetryRing(cfg.loop.telemetry_ring)
         self.requests: queue.SimpleQueue[Request] = queue.SimpleQueue()
         self.cycle_count = 0
@@ -160,6 +185,11 @@ class Engine:
         self.profile_start = -1
         self.profiles_done = 0
         self.profile_done_event = threading.Event()
+        # a profile's deliberate measurement errors [rad] and the loop's own metrics of the run
+        self.profile_inject_s: list[float] = []
+        self.profile_inject_m: list[float] = []
+        self.profile_metrics: ProfileMetrics | None = None
+        self.last_profile: dict[str, Any] | None = None
         # loop health, filled in by the loop or lockstep runner
         self.lateness = 0.0
         self.work = 0.0
@@ -167,6 +197,7 @@ class Engine:
         self.bus_error = ""
         self.send_errors = 0
         self._clear_fault_pulse = 0
+        self._drive_clear_until: float | None = None
         self._estop_pending = False
         self._tau_cmd_prev = 0.0
         self.bus_off = False
@@ -200,7 +231,10 @@ class Engine:
             frames_in = self.bus.drain()
         except BusError as exc:
             self.bus_error = str(exc)
+        error_frames = act.counters.error_frames
         act.ingest(frames_in, now)
+        if act.counters.error_frames != error_frames:
+            self._on_error_frames(frames_in, now)
         armed = act.state in (Lifecycle.ACTIVE, Lifecycle.ACTIVATING)
         act.step(now)
         if act.estop_received is not None:
@@ -220,12 +254,30 @@ class Engine:
         active = act.state is Lifecycle.ACTIVE and self.safety.latched is None
         if not active:
             tau_ref = 0.0
+        # the law may see a profile's injected measurement error; safety and telemetry keep the raw
+        theta_m_law, theta_s_law = theta_m, theta_s
+        if profile_cycle >= 0:
+            if self.profile_inject_s:
+                theta_s_law += self.profile_inject_s[profile_cycle]
+            if self.profile_inject_m:
+                theta_m_law += self.profile_inject_m[profile_cycle]
         state, out = law_step(
-            self.coeffs, self.law_state, LawInputs(now, theta_m, theta_s, tau_sensor, tau_ref)
+            self.coeffs, self.law_state, LawInputs(now, theta_m_law, theta_s_law, tau_sensor, tau_ref)
         )
+        if profile_cycle >= 0 and self.profile_metrics is not None:
+            self.profile_metrics.update(
+                profile_cycle,
+                tau_ref,
+                tau_sensor,
+                (out.tau_hat, out.tau_dfm, out.tau_mdob, out.tau_tfob, out.tau_kalman),
+            )
         tau_cmd = out.tau_m if active else 0.0
         if not active:
             state = state._replace(tau_m=0.0)
+            if self.damping and act.state is Lifecycle.ACTIVE and out.omega_m == out.omega_m:
+                # damping safe state: tau = -gain * omega (output side), within the torque limit
+                lim = self.cfg.limits.torque_max
+                tau_cmd = min(lim, max(-lim, -self.cfg.drive.damping_gain * out.omega_m))
         self.law_state = state
         self.last_output = out
         age_drive = drive.age(now)
@@ -245,7 +297,11 @@ class Engine:
                 spring.frame_age(now),
                 tsensor.frame_age(now) if tsensor.present else nan,
             ),
-            seqs=(drive.seq.last_seq, spring.seq.last_seq, tsensor.seq.last_seq),
+            # an absent torque sensor's counter never moves: checking it tripped SEQUENCE_STUCK
+            # five cycles after every enable without one (found by tests/service/test_trips.py)
+            seqs=(drive.seq.last_seq, spring.seq.last_seq, tsensor.seq.last_seq)
+            if tsensor.present
+            else (drive.seq.last_seq, spring.seq.last_seq),
             drive_fault=drive.drive_state == DriveState.FAULT,
             bus_error=bool(self.bus_error),
             bus_off=self.bus_off,
@@ -263,6 +319,8 @@ class Engine:
                 self._on_trip(trip, now)
                 tau_cmd = 0.0
                 self.law_state = state._replace(tau_m=0.0)
+        if self._drive_clear_until is not None:
+            self._confirm_drive_clear(now, x)
         self._tau_cmd_prev = tau_cmd
         # write
         clear = self._clear_fault_pulse > 0
@@ -317,9 +375,10 @@ class Engine:
         if self.profile_start >= 0:
             k = self.cycle_count - self.profile_start
             ref = self.profile_ref
-            if k < len(ref):
+            if 0 <= k < len(ref):
                 return ref[k], k
-            self._end_profile(now, "finished")
+            if k >= len(ref):  # k < 0: the cycle that started it; the profile begins next cycle
+                self._end_profile(now, "finished")
         if now < self.manual_until:
             return self.manual_torque, -1
         if self.manual_until > -math.inf:
@@ -342,6 +401,19 @@ class Engine:
 
     # -- state changes (called inside the cycle) -------------------------------------------------
 
+    def _on_error_frames(self, frames: list[Any], now: float) -> None:
+        """Bus-off from the controller's error frames (SocketCAN): latched as BUS_OFF by the
+        supervisor; a "restarted" error frame means the controller is back on the bus."""
+        for f in frames:
+            if not f.is_error_frame:
+                continue
+            if f.arbitration_id & CAN_ERR_BUSOFF and not self.bus_off:
+                self.bus_off = True
+                self._event(now, "CAN controller is bus-off")
+            elif f.arbitration_id & CAN_ERR_RESTARTED and self.bus_off:
+                self.bus_off = False
+                self._event(now, "CAN controller restarted after bus-off")
+
     def _event(self, now: float, text: str) -> None:
         log.info("%s", text)
         self.events.append((now, text))
@@ -351,19 +423,36 @@ class Engine:
     def _on_trip(self, reason: TripReason, now: float, text: str = "") -> None:
         self.trip_time = now
         self.trip_detail = text or _trip_text(reason, self)
-        self._enter_safe_state(now, f"trip {reason.name}: {self.trip_detail}")
+        why = f"trip {reason.name}: {self.trip_detail}"
+        if (
+            self.cfg.drive.safe_state == "damping"
+            and reason in DAMPABLE_TRIPS
+            and self.actuator.state is Lifecycle.ACTIVE
+        ):
+            # brake instead of letting the motor coast: the drive and its encoder are healthy
+            self._drop_commands(now)
+            self.damping = True
+            log.error("safe state (damping, gain %g N m s/rad): %s", self.cfg.drive.damping_gain, why)
+            self.events.append((now, why + " (damping)"))
+            return
+        self._enter_safe_state(now, why)
 
     def _latch(self, reason: TripReason, now: float, text: str) -> None:
         if self.safety.latched is None:
             self.safety = self.safety._replace(latched=reason)
             self._on_trip(reason, now, text)
 
-    def _enter_safe_state(self, now: float, why: str) -> None:
-        """Zero torque, drop any profile or manual command, disable the drive."""
+    def _drop_commands(self, now: float) -> None:
+        """Abort a running profile and forget any manual torque command."""
         if self.profile_start >= 0:
             self._end_profile(now, "aborted by a trip")
         self.manual_until = -math.inf
         self.manual_torque = 0.0
+
+    def _enter_safe_state(self, now: float, why: str) -> None:
+        """Zero torque, drop any profile or manual command, disable the drive."""
+        self._drop_commands(now)
+        self.damping = False
         if self.actuator.state in (Lifecycle.ACTIVE, Lifecycle.ACTIVATING):
             self.actuator.deactivate(why)
             log.error("safe state: %s", why)
@@ -371,8 +460,13 @@ class Engine:
 
     def _end_profile(self, now: float, how: str) -> None:
         self._event(now, f"profile {self.profile_name} {how}")
+        if self.profile_metrics is not None:
+            self.last_profile = self.profile_metrics.result(how, self.rate_hz)
+            self.profile_metrics = None
         self.profile_start = -1
         self.profile_ref = []
+        self.profile_inject_s = []
+        self.profile_inject_m = []
         self.profiles_done += 1
         self.profile_done_event.set()
 
@@ -412,15 +506,43 @@ class Engine:
             self.bus_error = ""
         x = self.safety_inputs
         if x is not None:
+            drive_in_fault = x.drive_fault
             x = x._replace(bus_error=bool(self.bus_error), drive_fault=False)
             # the drive's own fault is cleared by the ClearFault pulse this very request sends
-            self.safety, why = clear(self.limits, self.safety, x)
+            cleared, why = clear(self.limits, self.safety, x)
             if why is not None:
                 raise ValueError(f"cannot clear: condition {why.name} is still present")
+            if drive_in_fault and self.safety.latched is TripReason.DRIVE_FAULT:
+                # only the drive knows whether its fault's cause is gone: release the trip when
+                # it leaves FAULT after the pulse, never before (found by tests/service/test_trips.py)
+                self._drive_clear_until = now + DRIVE_CLEAR_WAIT_S
+                return "clearing: ClearFault sent; the trip is released when the drive leaves FAULT"
+            self.safety = cleared
+        if self.damping:
+            # braking ends with the trip; the drive is disabled and must be enabled again
+            self._enter_safe_state(now, "trip cleared: damping ends, the drive is disabled")
         if self.actuator.state is Lifecycle.ERROR:
             self.actuator.configure(now)
         self.trip_detail = ""
         return "cleared"
+
+    def _confirm_drive_clear(self, now: float, x: SafetyInputs) -> None:
+        """Finish a pending DRIVE_FAULT clear: released once the drive has left FAULT."""
+        if self.safety.latched is not TripReason.DRIVE_FAULT:
+            self._drive_clear_until = None
+            return
+        if not x.drive_fault:
+            self._drive_clear_until = None
+            self.safety, why = clear(self.limits, self.safety, x)
+            if why is None:
+                self.trip_detail = ""
+                self._event(now, "trip DRIVE_FAULT cleared: the drive left FAULT")
+            else:
+                self._event(now, f"cannot clear DRIVE_FAULT: condition {why.name} is present")
+        elif self._drive_clear_until is not None and now > self._drive_clear_until:
+            self._drive_clear_until = None
+            code = self.actuator.drive.fault_code
+            self._event(now, f"cannot clear DRIVE_FAULT: the drive stays in fault {code} (cause present)")
 
     def do_set_torque(self, value: float, hold: float) -> Callable[[float], str]:
         """Build an action: hold `value` [N m] for `hold` [s], then zero."""
@@ -434,14 +556,24 @@ class Engine:
 
         return action
 
-    def do_run_profile(self, name: str, reference: list[float]) -> Callable[[float], str]:
-        """Build an action that starts a compiled profile at the next cycle."""
+    def do_run_profile(
+        self,
+        name: str,
+        reference: list[float],
+        inject: dict[str, list[float]] | None = None,
+        metrics: ProfileMetrics | None = None,
+    ) -> Callable[[float], str]:
+        """Build an action that starts a compiled profile at the next cycle (with its
+        measurement injections, each as long as `reference`, and the metrics to keep)."""
 
         def action(now: float) -> str:
             if self.actuator.state is not Lifecycle.ACTIVE:
                 raise ValueError(f"actuator is {self.actuator.state.value}: enable it first")
             self.profile_name = name
             self.profile_ref = reference
+            self.profile_inject_s = (inject or {}).get("theta_s", [])
+            self.profile_inject_m = (inject or {}).get("theta_m", [])
+            self.profile_metrics = metrics
             self.profile_start = self.cycle_count + 1
             self.profile_done_event.clear()
             self.manual_until = -math.inf

@@ -2,14 +2,15 @@
 
 Each tick: the engine's cycle at t_k (drain feedback, law, DRIVE_CMD + SYNC), then the
 simulator's step at t_k (physics up to t_k, apply the command, sample on SYNC), then the clock
-advances one period. Frames cross a real python-can `virtual` bus, so host and simulator meet
-only through the DBC's bytes, exactly as in the daemon; runs are deterministic for a seed and
-many times faster than real time. Used by tests, the demo, the paper reproduction and
-calibration on the simulator.
+advances one period. Frames cross a real python-can bus (`sim.loopback.LoopbackBus`, in-process,
+no per-frame copy), so host and simulator meet only through the DBC's bytes, exactly as in the
+daemon; runs are deterministic for a seed and many times faster than real time. Used by tests,
+the demo, the paper reproduction and calibration on the simulator.
 """
 
 from __future__ import annotations
 
+import gc
 import itertools
 import os
 from collections.abc import Callable
@@ -82,13 +83,21 @@ class Lockstep:
         return self.clock.now()
 
     def tick(self, n: int = 1) -> None:
-        """Run `n` control periods."""
+        """Run `n` control periods, with the garbage collector paused as in the daemon's loop
+        (its full collections of the telemetry ring's tuples cost about 6 % of a long run)."""
         engine, sim, clock, period = self.engine, self.sim, self.clock, self.period
-        for _ in range(n):
-            now = clock.now()
-            engine.cycle(now, period)
-            sim.step(now)
-            clock.advance(period)
+        gc_was = gc.isenabled()
+        if n > 1:
+            gc.disable()
+        try:
+            for _ in range(n):
+                now = clock.now()
+                engine.cycle(now, period)
+                sim.step(now)
+                clock.advance(period)
+        finally:
+            if gc_was:
+                gc.enable()
 
     def run_for(self, seconds: float) -> None:
         """Run for `seconds` of simulated time."""
@@ -131,7 +140,8 @@ class Lockstep:
         """Run a profile to its end (plus `settle` seconds); returns its telemetry as columns."""
         cursor = self.engine.telemetry.cursor(from_now=True)
         reference = profile.compile(self.engine.rate_hz)
-        self.engine.do_run_profile(profile.name, reference)(self.now)
+        inject = profile.compile_inject(self.engine.rate_hz) if profile.inject else None
+        self.engine.do_run_profile(profile.name, reference, inject)(self.now)
         rows: list[tuple[Any, ...]] = []
         chunk = max(1, self.engine.telemetry.size // 2)
         end = self.now + profile.duration + 1.0

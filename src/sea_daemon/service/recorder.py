@@ -1,24 +1,42 @@
-"""Full-rate recording of telemetry and raw CAN traffic, off the loop's thread.
+"""Full-rate recording of telemetry and raw CAN traffic, off the loop's thread and process.
 
 A run is a folder under the recording directory: `telemetry.csv` (one row per control cycle,
 header row of field names: `numpy.genfromtxt(path, delimiter=",", names=True)` or
 `pandas.read_csv(path)` loads it), `meta.json` (config, calibration id, protocol and package
-versions, counts of lost records) and `can.log` (or .blf/.asc) written by python-can's own
-writers, replayable with `python -m can.player`. The loop only pushes to bounded rings; this
-writer drains them; if it falls behind, the loss is counted, and a full disk stops the
-recording with a clear error while the loop runs on.
+versions, the profile, the loop's own metrics, counts of lost records) and `can.log` (or
+.blf/.asc) written by python-can's own writers, replayable with `python -m can.player` or read
+back with `can.LogReader`.
+
+Formatting is the costly part (about 20 us per CSV row and 30 us per CAN frame with
+python-can's writers: a quarter of a CPU at 1 kHz, all of it holding the GIL the loop needs), so
+by default it happens in a writer process (`python -m sea_daemon.service.recorder`). In the
+daemon, a reader thread moves what the loop's bounded rings hold into a bounded buffer
+(`recording.buffer_cycles` rows) and a sender thread pipes it, pickled, to the writer. A disk
+that stalls fills the pipe, then the buffer, then records are dropped and counted (never an
+ever-growing queue); a full disk (or any write error) ends the recording with a clear error
+while the loop runs on. `writer="thread"` formats in this process instead (lockstep runs, tests).
 """
 
 from __future__ import annotations
 
+import argparse
+import collections
+import contextlib
+import errno
 import json
 import logging
 import math
+import os
+import pickle
 import re
+import struct
+import subprocess
+import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import can
 
@@ -29,7 +47,14 @@ from sea_daemon.service.telemetry import FIELDS, Cursor, TelemetryRing
 
 log = logging.getLogger(__name__)
 
-SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,80}$")
+SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,80}\Z")
+#: How often the reader thread empties the loop's rings [s] (the rings hold seconds).
+DRAIN_PERIOD_S = 0.02
+#: CAN frames the buffer may hold per telemetry row of budget.
+CAN_FRAMES_PER_ROW = 8
+#: The writer process reports its counts this often [s].
+PROGRESS_PERIOD_S = 0.25
+_LEN = struct.Struct("<I")
 
 
 def run_directory(root: str | Path, name: str) -> Path:
@@ -43,10 +68,22 @@ def run_directory(root: str | Path, name: str) -> Path:
     return path
 
 
+def csv_path(directory: Path) -> Path:
+    """Where a run's telemetry goes (a seam: tests point it at /dev/full, a real full disk)."""
+    return directory / "telemetry.csv"
+
+
 def _fmt(value: Any) -> str:
     if isinstance(value, float):
         return "nan" if math.isnan(value) else repr(value)
     return str(value)
+
+
+def io_error_text(exc: OSError) -> str:
+    """A plain sentence for a write error, naming a full disk as such."""
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        return f"disk full ({exc.strerror or exc})"
+    return str(exc.strerror or exc)
 
 
 class CanRing:
@@ -65,8 +102,100 @@ class CanRing:
             self.ring.push((now, False, frames_out))
 
 
+def _plain_frames(entries: list[Any]) -> list[Any]:
+    """CAN ring entries with rx messages as plain tuples (cheap to pickle):
+    (now, is_rx, [(id, data, extended, error, remote, dlc, timestamp) or (id, data)])."""
+    out = []
+    for now, is_rx, frames in entries:
+        if is_rx:
+            frames = [
+                (
+                    m.arbitration_id,
+                    bytes(m.data),
+                    m.is_extended_id,
+                    m.is_error_frame,
+                    m.is_remote_frame,
+                    m.dlc,
+                    m.timestamp,
+                )
+                for m in frames
+            ]
+        out.append((now, is_rx, frames))
+    return out
+
+
+class Sink:
+    """The files of one run: CSV rows and python-can's writer for the CAN log."""
+
+    def __init__(self, csv: IO[str], can_path: str | None, channel: str, wall_offset: float) -> None:
+        self.csv = csv
+        self.can: can.Listener | None = can.Logger(can_path) if can_path else None
+        self.channel = channel
+        self.wall_offset = wall_offset
+        self.rows = 0
+        self.can_frames = 0
+        self.csv.write(",".join(FIELDS) + "\n")
+
+    def rows_out(self, rows: list[tuple[Any, ...]]) -> None:
+        """Write telemetry rows."""
+        self.csv.write("".join(",".join(map(_fmt, r)) + "\n" for r in rows))
+        self.rows += len(rows)
+
+    def can_out(self, entries: list[Any]) -> None:
+        """Write CAN entries (plain frames), all on one clock: loop time + the wall offset."""
+        if self.can is None:
+            return
+        offset, channel, write = self.wall_offset, self.channel, self.can.on_message_received
+        for now, is_rx, frames in entries:
+            stamp = now + offset
+            for f in frames:
+                if is_rx:
+                    fid, data, ext, err, remote, dlc, ts = f
+                    if ts is None or abs(ts - stamp) > 1.0:
+                        ts = stamp  # another time base (simulated, or the kernel's): one clock in the log
+                    msg = can.Message(
+                        timestamp=ts,
+                        arbitration_id=fid,
+                        data=data,
+                        is_extended_id=ext,
+                        is_error_frame=err,
+                        is_remote_frame=remote,
+                        dlc=dlc,
+                        is_rx=True,
+                        channel=channel,
+                    )
+                else:
+                    fid, data = f
+                    msg = can.Message(
+                        timestamp=stamp,
+                        arbitration_id=fid,
+                        data=data,
+                        is_extended_id=False,
+                        is_rx=False,
+                        channel=channel,
+                    )
+                write(msg)
+                self.can_frames += 1
+
+    def close(self) -> None:
+        """Close both files (the CAN writer flushes its tail)."""
+        try:
+            self.csv.close()
+        finally:
+            if self.can is not None:
+                self.can.stop()
+
+
+def _default_opener(path: Path) -> IO[str]:
+    return open(path, "w", encoding="utf-8")
+
+
 class Recorder:
-    """Writes one run: telemetry rows and CAN frames from their rings, in a thread."""
+    """Records one run from the loop's rings: a reader thread, a bounded buffer, and a writer
+    (a process by default; `writer="thread"` formats in this process).
+
+    `opener` opens telemetry.csv for the thread writer (a test seam).
+    """
 
     def __init__(
         self,
@@ -76,117 +205,383 @@ class Recorder:
         cfg: Config,
         extra_meta: dict[str, Any] | None = None,
         can_format: str = "log",
+        buffer_cycles: int | None = None,
+        channel: str = "can0",
+        opener: Callable[[Path], IO[str]] | None = None,
+        writer: str = "thread",
     ) -> None:
         self.directory = directory
         self.cursor: Cursor = telemetry.cursor(from_now=True)
         self.can_cursor = can_ring.ring.cursor(from_now=True) if can_ring else None
         self.cfg = cfg
         self.extra_meta = extra_meta or {}
-        self.can_format = can_format
+        self.can_format = can_format if self.can_cursor is not None else "none"
+        self.buffer_max = buffer_cycles or cfg.recording.buffer_cycles
+        self.channel = re.sub(r"\s+", "_", channel) or "can0"
+        self.opener = opener or _default_opener
+        self.writer = writer
         self.rows = 0
         self.can_frames = 0
+        self.lost_buffer = 0
+        self.can_lost_buffer = 0
         self.error = ""
+        self.final_meta: dict[str, Any] = {}
         self.started_wall = time.time()
+        # loop time (monotonic, or simulated from 0) -> wall-clock time, for the CAN log
+        self.wall_offset = time.time() - time.monotonic_ns() * 1e-9
+        self._tel: collections.deque[list[tuple[Any, ...]]] = collections.deque()
+        self._can_q: collections.deque[list[Any]] = collections.deque()
+        self._buffered = 0
+        self._can_buffered = 0
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
         self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._csv: Any = None
-        self._can: can.Listener | None = None
+        self._reader_done = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._sink: Sink | None = None
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._proc_final: dict[str, Any] = {}
+        self._proc_done = threading.Event()
 
     @property
     def lost(self) -> int:
-        """Telemetry records lost because the writer fell a whole ring behind."""
-        return self.cursor.lost
+        """Telemetry rows lost: the reader fell a whole ring behind, or the buffer was full."""
+        return self.cursor.lost + self.lost_buffer
 
-    def start(self) -> None:
-        """Create the run folder and files, then start the writer thread."""
+    @property
+    def can_lost(self) -> int:
+        """CAN ring entries (one cycle's frames in or out) or frames lost the same two ways."""
+        ring = self.can_cursor.lost if self.can_cursor is not None else 0
+        return ring + self.can_lost_buffer
+
+    @property
+    def buffered(self) -> int:
+        """Telemetry rows waiting in the buffer for the writer."""
+        return self._buffered
+
+    @property
+    def writer_pid(self) -> int | None:
+        """The writer process's id (None for the thread writer)."""
+        return self._proc.pid if self._proc is not None else None
+
+    def _can_path(self) -> str | None:
+        return str(self.directory / f"can.{self.can_format}") if self.can_format != "none" else None
+
+    def start(self, threads: bool = True) -> None:
+        """Create the run folder and its metadata, start the writer and the threads.
+
+        With `threads=False` (thread writer only) nothing runs by itself: call `flush` (tests).
+        """
         try:
             self.directory.mkdir(parents=True, exist_ok=False)
-            self._csv = open(self.directory / "telemetry.csv", "w", encoding="utf-8")  # noqa: SIM115
-            self._csv.write(",".join(FIELDS) + "\n")
-            if self.can_cursor is not None and self.can_format != "none":
-                self._can = can.Logger(str(self.directory / f"can.{self.can_format}"))
-            self._write_meta(final=False)
         except FileExistsError:
             raise ApiError("exists", f"run {self.directory.name} already exists") from None
         except OSError as exc:
-            raise ApiError("io_error", f"cannot start recording in {self.directory}: {exc}") from exc
-        self._thread = threading.Thread(target=self._run, name="sea-recorder", daemon=True)
-        self._thread.start()
+            raise ApiError("io_error", f"cannot create {self.directory}: {io_error_text(exc)}") from exc
+        try:
+            self._write_meta(final=False)
+            if self.writer == "process":
+                self._start_process()
+            else:
+                self._sink = Sink(
+                    self.opener(csv_path(self.directory)), self._can_path(), self.channel, self.wall_offset
+                )
+        except OSError as exc:
+            why = io_error_text(exc)
+            raise ApiError("io_error", f"cannot start recording in {self.directory}: {why}") from exc
+        if not threads and self.writer == "process":
+            raise ValueError("the process writer needs its threads")
+        if threads:
+            targets = [(self._reader, "sea-rec-read"), (self._writer_thread, "sea-rec-write")]
+            if self._proc is not None:
+                targets.append((self._listen, "sea-rec-listen"))
+            for target, name in targets:
+                th = threading.Thread(target=target, name=name, daemon=True)
+                th.start()
+                self._threads.append(th)
 
-    def _run(self) -> None:
-        while not self._stop.wait(0.05):
-            self.flush()
-        self.flush()
+    def _start_process(self) -> None:
+        cmd = [
+            sys.executable,
+            "-m",
+            "sea_daemon.service.recorder",
+            "--csv",
+            str(csv_path(self.directory)),
+            "--can",
+            self._can_path() or "",
+            "--channel",
+            self.channel,
+            "--wall-offset",
+            repr(self.wall_offset),
+        ]
+        env = dict(os.environ)
+        src = str(Path(sea_daemon.__file__).resolve().parents[1])  # the writer imports this package
+        env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        self._proc = subprocess.Popen(
+            cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, close_fds=True, env=env
+        )
+
+    # -- stage 1: rings -> bounded buffer ---------------------------------------------------------
+
+    def _reader(self) -> None:
+        while not self._stop.wait(DRAIN_PERIOD_S):
+            self.drain()
+        self.drain()
+        self._reader_done.set()
+        self._wake.set()
+
+    def drain(self) -> None:
+        """Move what the rings hold into the bounded buffer, counting what does not fit."""
+        if self.error:
+            return
+        rows = self.cursor.read()
+        entries = self.can_cursor.read() if self.can_cursor is not None and self.can_format != "none" else []
+        frames = _plain_frames(entries) if entries else []
+        with self._lock:
+            if rows:
+                room = max(0, self.buffer_max - self._buffered)
+                if room < len(rows):
+                    self.lost_buffer += len(rows) - room
+                    rows = rows[:room]
+                if rows:
+                    self._tel.append(rows)
+                    self._buffered += len(rows)
+            if frames:
+                room = max(0, self.buffer_max * CAN_FRAMES_PER_ROW - self._can_buffered)
+                if room < len(frames):
+                    self.can_lost_buffer += len(frames) - room
+                    frames = frames[:room]
+                if frames:
+                    self._can_q.append(frames)
+                    self._can_buffered += len(frames)
+        if rows or frames:
+            self._wake.set()
+
+    def _take(self) -> tuple[list[tuple[Any, ...]] | None, list[Any] | None]:
+        with self._lock:
+            rows = self._tel.popleft() if self._tel else None
+            entries = self._can_q.popleft() if self._can_q else None
+            if rows is not None:
+                self._buffered -= len(rows)
+            if entries is not None:
+                self._can_buffered -= len(entries)
+        return rows, entries
+
+    # -- stage 2: bounded buffer -> writer --------------------------------------------------------
+
+    def _writer_thread(self) -> None:
+        while True:
+            self._wake.wait(0.1)
+            self._wake.clear()
+            self.write_pending()
+            if self.error:
+                break
+            if self._reader_done.is_set() and not self._tel and not self._can_q:
+                break
+        if self._proc is not None:
+            self._send(("stop",))
+            with contextlib.suppress(OSError):
+                assert self._proc.stdin is not None
+                self._proc.stdin.close()
+
+    def write_pending(self) -> None:
+        """Hand everything buffered to the writer; an I/O error ends the recording, never the loop."""
+        while not self.error:
+            rows, entries = self._take()
+            if rows is None and entries is None:
+                return
+            if self._proc is not None:
+                if rows is not None:
+                    self._send(("rows", rows))
+                if entries is not None:
+                    self._send(("can", entries))
+                continue
+            assert self._sink is not None
+            try:
+                if rows is not None:
+                    self._sink.rows_out(rows)
+                if entries is not None:
+                    self._sink.can_out(entries)
+                self.rows, self.can_frames = self._sink.rows, self._sink.can_frames
+            except OSError as exc:
+                self._fail(f"recording stopped: {io_error_text(exc)}")
+
+    def _send(self, item: Any) -> None:
+        """Pipe one pickled item to the writer process (blocks, GIL released, when it is slow)."""
+        assert self._proc is not None and self._proc.stdin is not None
+        data = pickle.dumps(item, protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            self._proc.stdin.write(_LEN.pack(len(data)) + data)
+            self._proc.stdin.flush()
+        except (BrokenPipeError, OSError, ValueError):
+            self._proc_done.wait(2.0)  # the writer said why before it went
+            if not self.error:
+                self._fail("recording stopped: the writer process ended")
+
+    def _listen(self) -> None:
+        """Follow the writer process's reports (counts, errors, the final summary)."""
+        assert self._proc is not None and self._proc.stdout is not None
+        for line in self._proc.stdout:
+            try:
+                msg = json.loads(line)
+            except ValueError:
+                continue
+            self.rows = int(msg.get("rows", self.rows))
+            self.can_frames = int(msg.get("can_frames", self.can_frames))
+            if msg.get("error") and not self.error:
+                self._fail(str(msg["error"]))
+            if msg.get("final"):
+                self._proc_final = msg
+        self._proc_done.set()
+
+    def _fail(self, text: str) -> None:
+        self.error = text
+        log.error("%s (%s)", self.error, self.directory)
+        with self._lock:
+            self._tel.clear()
+            self._can_q.clear()
+            self._buffered = self._can_buffered = 0
+        self._wake.set()
 
     def flush(self) -> None:
-        """Write whatever the rings hold now; an I/O error ends the recording, not the loop."""
-        if self.error or self._csv is None:
-            return
-        try:
-            rows = self.cursor.read()
-            if rows:
-                self._csv.write("".join(",".join(map(_fmt, r)) + "\n" for r in rows))
-                self.rows += len(rows)
-            if self.can_cursor is not None and self._can is not None:
-                for now, is_rx, frames in self.can_cursor.read():
-                    for f in frames:
-                        if is_rx:
-                            msg = f
-                        else:
-                            fid, data = f
-                            msg = can.Message(
-                                timestamp=now,
-                                arbitration_id=fid,
-                                data=data,
-                                is_extended_id=False,
-                                is_rx=False,
-                            )
-                        self._can.on_message_received(msg)
-                        self.can_frames += 1
-        except OSError as exc:
-            self.error = f"recording stopped: {exc.strerror or exc}"
-            log.error("%s (%s)", self.error, self.directory)
+        """Drain the rings and write everything now (thread writer: lockstep runs and tests)."""
+        self.drain()
+        self.write_pending()
 
-    def stop(self) -> dict[str, Any]:
-        """Stop the writer, close the files, write the final metadata; returns a summary."""
+    # -- end ----------------------------------------------------------------------------------------
+
+    def stop(self, final_meta: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Stop the threads, write what is left, close the files and write the final metadata
+        (plus `final_meta`, e.g. the loop's own metrics of the run); returns a summary."""
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-        for closer in (self._csv, self._can):
-            if closer is None:
-                continue
+        self._wake.set()
+        for th in self._threads:
+            if th.name != "sea-rec-listen":
+                th.join(timeout=30.0)
+        if not self._threads:
+            self.flush()
+        if self._proc is not None:
             try:
-                if isinstance(closer, can.Listener):
-                    closer.stop()
-                else:
-                    closer.close()
+                self._proc.wait(timeout=30.0)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._fail(self.error or "recording stopped: the writer process did not finish")
+            for th in self._threads:
+                th.join(timeout=5.0)
+            if self._proc.returncode not in (0, None) and not self.error:
+                self._fail(f"recording stopped: the writer process exited with {self._proc.returncode}")
+        elif self._sink is not None:
+            try:
+                self._sink.close()
             except OSError as exc:
-                self.error = self.error or f"close failed: {exc}"
+                if not self.error:
+                    self._fail(f"recording stopped: {io_error_text(exc)}")
+            self._sink = None
+        self.final_meta = dict(final_meta or {})
         try:
             self._write_meta(final=True)
         except OSError as exc:
-            self.error = self.error or f"meta.json: {exc}"
+            self.error = self.error or f"meta.json: {io_error_text(exc)}"
         return self.summary()
 
     def summary(self) -> dict[str, Any]:
-        """What was written."""
+        """What was written and what was lost."""
         return {
             "directory": str(self.directory),
             "rows": self.rows,
             "lost": self.lost,
+            "lost_ring": self.cursor.lost,
+            "lost_buffer": self.lost_buffer,
+            "buffered": self._buffered,
             "can_frames": self.can_frames,
+            "can_lost": self.can_lost,
+            "writer": self.writer,
             "error": self.error,
         }
 
     def _write_meta(self, final: bool) -> None:
         meta = {
             "package_version": sea_daemon.__version__,
-            "protocol_version": "1.0",
             "started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(self.started_wall)),
             "fields": list(FIELDS),
             "complete": final,
+            "can_log": f"can.{self.can_format}" if self.can_format != "none" else None,
+            "can_time_offset_s": self.wall_offset,
             "config": to_mapping(self.cfg),
             **self.extra_meta,
+            **(self.final_meta if final else {}),
             **(self.summary() if final else {}),
         }
         (self.directory / "meta.json").write_text(json.dumps(meta, indent=2, default=str))
+
+
+# -- the writer process ----------------------------------------------------------------------------
+
+
+def writer_main(argv: list[str] | None = None) -> int:
+    """`python -m sea_daemon.service.recorder`: write pickled chunks from stdin to the run's files,
+    reporting counts (and the first error, in words) as JSON lines on stdout."""
+    p = argparse.ArgumentParser(description=writer_main.__doc__)
+    p.add_argument("--csv", required=True)
+    p.add_argument("--can", default="")
+    p.add_argument("--channel", default="can0")
+    p.add_argument("--wall-offset", type=float, default=0.0)
+    args = p.parse_args(argv)
+    out = sys.stdout
+    inp = sys.stdin.buffer
+
+    daemon_gone = False
+
+    def report(**fields: Any) -> None:
+        # the daemon may be gone (SIGKILL): keep writing what is already buffered, stop reporting
+        nonlocal daemon_gone
+        if daemon_gone:
+            return
+        try:
+            out.write(json.dumps(fields) + "\n")
+            out.flush()
+        except (BrokenPipeError, OSError):
+            daemon_gone = True
+
+    error = ""
+    sink: Sink | None = None
+    try:
+        csv = open(args.csv, "w", encoding="utf-8")  # noqa: SIM115 - closed by Sink.close
+        sink = Sink(csv, args.can or None, args.channel, args.wall_offset)
+    except OSError as exc:
+        error = f"recording stopped: {io_error_text(exc)}"
+        report(error=error, rows=0, can_frames=0)
+    last = time.monotonic()
+    while True:
+        head = inp.read(_LEN.size)
+        if len(head) < _LEN.size:
+            break
+        item = pickle.loads(inp.read(_LEN.unpack(head)[0]))
+        if item[0] == "stop":
+            break
+        if sink is None or error:
+            continue  # keep reading so the daemon's sender never blocks on a dead pipe
+        try:
+            if item[0] == "rows":
+                sink.rows_out(item[1])
+            elif item[0] == "can":
+                sink.can_out(item[1])
+        except OSError as exc:
+            error = f"recording stopped: {io_error_text(exc)}"
+            report(error=error, rows=sink.rows, can_frames=sink.can_frames)
+        if time.monotonic() - last > PROGRESS_PERIOD_S:
+            last = time.monotonic()
+            report(rows=sink.rows, can_frames=sink.can_frames)
+    if sink is not None:
+        try:
+            sink.close()
+        except OSError as exc:
+            error = error or f"recording stopped: {io_error_text(exc)}"
+    rows = sink.rows if sink is not None else 0
+    frames = sink.can_frames if sink is not None else 0
+    report(final=True, rows=rows, can_frames=frames, error=error)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(writer_main())

@@ -50,6 +50,13 @@ class TelemetryRing:
         self._buf: list[Any] = [None] * size
         self.count = 0
 
+    def prefill(self, width: int) -> None:
+        """Fill the unused slots with records of `width` distinct floats, so the memory a full
+        ring holds is taken at start, not during the first minute of the loop (the daemon's RSS
+        then stays flat; a placeholder is never read: readers stop at `count`)."""
+        for i in range(self.count, self.size):
+            self._buf[i] = tuple([float(i + k) + 0.5 for k in range(width)])
+
     def push(self, record: tuple[Any, ...]) -> None:
         """Append one record (the loop's only call)."""
         self._buf[self.count % self.size] = record

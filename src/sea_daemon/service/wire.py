@@ -5,7 +5,8 @@ A request is one line `{"v": 1, "id": N, "op": NAME, "args": {...}}`; the answer
 "error": {"code": ..., "message": ...}}`. Telemetry arrives unasked as
 `{"v": 1, "telemetry": [[...], ...], "dropped": N}` after a `subscribe`. `parse_request`
 checks a line against `OPS` and raises `ApiError` with a clear message; it never raises
-anything else, whatever the bytes.
+anything else, whatever the bytes. Answers may come out of request order (a `wait_profile`
+is answered when the profile ends): match them by `id`.
 """
 
 from __future__ import annotations
@@ -36,6 +37,8 @@ class Arg:
 
 #: op -> its arguments. Ranges here are absolute; the daemon narrows some to its config.
 OPS: dict[str, dict[str, Arg]] = {
+    "ping": {},
+    "auth": {"token": Arg("str", doc="the configured api.token (TCP connections only)")},
     "status": {},
     "enable": {},
     "disable": {},
@@ -51,7 +54,9 @@ OPS: dict[str, dict[str, Arg]] = {
         "source": Arg("str", required=False, doc="file name, for the record"),
     },
     "stop_profile": {},
-    "wait_profile": {"timeout": Arg("num", lo=0.0, hi=3600.0, required=False)},
+    "wait_profile": {
+        "timeout": Arg("num", lo=0.0, hi=3600.0, required=False, doc="answer after this long at most [s]")
+    },
     "set_estimator": {"estimator": Arg("str", choices=("dfm", "tfob", "kalman"))},
     "set_omega_q": {"hz": Arg("num", lo=0.01, doc="Q-filter bandwidth [Hz]")},
     "set_gains": {
@@ -122,12 +127,16 @@ def _check(spec: Arg, value: Any) -> str:
     if spec.kind == "num":
         if isinstance(value, bool) or not isinstance(value, int | float):
             return f"expected a number, got {type(value).__name__}"
-        if not math.isfinite(value):
+        try:
+            number = float(value)
+        except OverflowError:  # a JSON integer beyond the float range (found by fuzzing)
             return "expected a finite number"
-        if spec.lo is not None and value < spec.lo:
-            return f"{value} is below {spec.lo}"
-        if spec.hi is not None and value > spec.hi:
-            return f"{value} is above {spec.hi}"
+        if not math.isfinite(number):
+            return "expected a finite number"
+        if spec.lo is not None and number < spec.lo:
+            return f"{number} is below {spec.lo}"
+        if spec.hi is not None and number > spec.hi:
+            return f"{number} is above {spec.hi}"
         return ""
     if spec.kind == "str":
         if not isinstance(value, str):

@@ -22,7 +22,7 @@ import can
 import numpy as np
 
 from sea_daemon.config import Config
-from sea_daemon.errors import FrameLengthError, ProtocolError, UnknownFrameError
+from sea_daemon.errors import FrameLengthError, ProtocolError
 from sea_daemon.protocol.codec import Codec
 from sea_daemon.protocol.messages import (
     DriveCmd,
@@ -38,6 +38,7 @@ from sea_daemon.protocol.messages import (
 )
 from sea_daemon.sim.boards import DriveBoard, SpringEncoderBoard, TorqueSensorBoard
 from sea_daemon.sim.faults import NO_FAULTS, ActiveFaults, FaultPlan
+from sea_daemon.sim.loopback import new_frame
 from sea_daemon.sim.plant import PlantState, SeaPlant, plant_params
 from sea_daemon.sim.sensors import (
     GaussianNoise,
@@ -166,6 +167,7 @@ class SimulatedSea:
             start_time=start_time,
         )
         self._drive_cmd_id = codec.frame_id_of("DRIVE_CMD")
+        self._decoders = codec.decoders()  # frame id -> compiled decoder, looked up per frame
         # the compiled per-message encoders of the three SYNC answers (hot path)
         motor, spring, torque = (codec.codec_for(n) for n in ("MOTOR_FB", "SPRING_FB", "TORQUE_FB"))
         self._id_motor, self._enc_motor = motor.frame_id, motor.encode
@@ -225,14 +227,12 @@ class SimulatedSea:
         n = k_target - self._k
         if n > 0:
             tau_out = self.drive.motor_torque_motor * self._n
-            self._state = self.plant.step(self._state, tau_out, self.time, n)
+            t = self.start_time + self._k * self._dt  # self.time, inlined (hot path)
+            self._state = self.plant.step(self._state, tau_out, t, n)
             self._k = k_target
 
     def _advance_to_event(self, t: float) -> None:
         self._advance(math.ceil((t - self.start_time) / self._dt - 1e-6))
-
-    def _advance_to_now(self, now: float) -> None:
-        self._advance(math.floor((now - self.start_time) / self._dt + 1e-6))
 
     def next_deadline(self) -> float:
         """Earliest time [s] at which the sim has work without any frame arriving."""
@@ -251,6 +251,7 @@ class SimulatedSea:
         then run the timers; see the module docstring for the order and lockstep use."""
         self.stats.steps += 1
         plan = self.faults
+        planned = bool(plan.events)  # FaultPlan.__bool__ without the call (hot path)
         if not self._started:
             self._started = True
             self._active = plan.active(self.start_time) if plan else NO_FAULTS
@@ -261,12 +262,12 @@ class SimulatedSea:
             if te >= now - EPS:
                 break
             self._advance_to_event(te)
-            if plan:
+            if planned:
                 self._active = plan.active(te)
             self._inject_due(te)
             self._timers(te)
-        self._advance_to_now(now)
-        if plan:
+        self._advance(math.floor((now - self.start_time) / self._dt + 1e-6))  # last grid point <= now
+        if planned:
             self._active = plan.active(now)
             self._inject_due(now)
         if self._pending:
@@ -314,16 +315,20 @@ class SimulatedSea:
             stats.ignored_rx += 1
             return
         fid = frame.arbitration_id
-        try:
-            msg = self.codec.decode(fid, frame.data)
-        except UnknownFrameError:
+        decode = self._decoders.get(fid)
+        if decode is None:
             stats.unknown_rx += 1
             return
+        try:
+            msg = decode(frame.data)
         except ProtocolError as exc:
             if fid == self._drive_cmd_id:
                 self.drive.reject("bad_length" if isinstance(exc, FrameLengthError) else "range")
             else:
                 stats.bad_rx += 1
+                if isinstance(exc, FrameLengthError) and fid == self.codec.frame_id_of("ESTOP"):
+                    for out in self.drive.receive(Estop(0, 0), now):  # PROTOCOL.md 9: fail safe
+                        self._emit("drive", out, now)
             return
         t = type(msg)
         if t is DriveCmd or t is Estop:
@@ -401,7 +406,7 @@ class SimulatedSea:
 
     def _send(self, fid: int, data: bytes, now: float) -> None:
         try:
-            self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False, timestamp=now))
+            self.bus.send(new_frame(fid, data, now))
             self.stats.frames_tx += 1
         except can.CanError:
             self.stats.send_errors += 1

@@ -60,6 +60,16 @@ _CURRENT_MAX = 32.767
 _TORQUE_MAX = 32.767
 _OK = int(TorqueStatus.OK)
 _OVERLOAD = int(TorqueStatus.OVERLOAD)
+#: Enum members as module globals: `DriveState.BOOT` costs about 0.2 us per access on Python
+#: 3.11 (the class attribute goes through the enum machinery), paid several times per frame.
+_BOOT, _DISABLED, _ENABLING, _ENABLED, _FAULT = (
+    DriveState.BOOT,
+    DriveState.DISABLED,
+    DriveState.ENABLING,
+    DriveState.ENABLED,
+    DriveState.FAULT,
+)
+_TORQUE_MODE = DriveMode.TORQUE
 
 
 class DriveEvent(IntEnum):
@@ -269,7 +279,7 @@ class DriveBoard(_Board):
         self.status_period = status_period
         self._boot_at = start_time + boot_time
         self._next_status = self._boot_at
-        self.state = DriveState.BOOT
+        self.state = _BOOT
         self.fault_code = FaultCode.NONE
         self.active_limit = 0
         self.motor_torque_motor = 0.0
@@ -288,9 +298,9 @@ class DriveBoard(_Board):
 
     def node_state(self) -> NodeState:
         """BOOT while booting, ERROR in FAULT, OPERATIONAL otherwise."""
-        if self.state == DriveState.BOOT:
+        if self.state == _BOOT:
             return NodeState.BOOT
-        return NodeState.ERROR if self.state == DriveState.FAULT else NodeState.OPERATIONAL
+        return NodeState.ERROR if self.state == _FAULT else NodeState.OPERATIONAL
 
     def status(self) -> DriveStatus:
         """The DRIVE_STATUS message for the present state."""
@@ -311,14 +321,14 @@ class DriveBoard(_Board):
             return False
         before = (self.state, self.fault_code)
         self.state = nxt
-        if nxt == DriveState.FAULT:
+        if nxt == _FAULT:
             self.fault_code = code
-        elif nxt == DriveState.DISABLED:
+        elif nxt == _DISABLED:
             self.fault_code = FaultCode.NONE
             self._cause_until = -INF
         if event == DriveEvent.ENABLE:
             self._enable_at = now + self.enable_delay
-        if nxt != DriveState.ENABLING:
+        if nxt != _ENABLING:
             self._enable_at = INF
         self._apply_command()
         return (self.state, self.fault_code) != before
@@ -326,11 +336,11 @@ class DriveBoard(_Board):
     def _apply_command(self) -> None:
         """Set the applied motor torque from the last valid command (zero unless ENABLED)."""
         cmd = self._cmd
-        if self.state != DriveState.ENABLED or cmd is None:
+        if self.state != _ENABLED or cmd is None:
             self.motor_torque_motor = 0.0
             self.active_limit = 0
             return
-        tau = cmd.torque_cmd if cmd.mode == DriveMode.TORQUE else cmd.current_cmd * self.k_t
+        tau = cmd.torque_cmd if cmd.mode == _TORQUE_MODE else cmd.current_cmd * self.k_t
         limit = self.torque_max_motor
         if tau > limit or tau < -limit:
             tau = limit if tau > 0.0 else -limit
@@ -357,7 +367,7 @@ class DriveBoard(_Board):
 
     def sample(self, now: float) -> MotorFb | None:
         """The MOTOR_FB a SYNC at `now` produces (None while booting)."""
-        if self.state == DriveState.BOOT:
+        if self.state == _BOOT:
             return None
         counts, velocity_motor = self._encoder(now)
         self._fb_seq = seq = (self._fb_seq + 1) & 0xFF
@@ -373,7 +383,7 @@ class DriveBoard(_Board):
             self.counters.out_of_range += 1
 
     def _command(self, cmd: DriveCmd, now: float) -> tuple[Message, ...]:
-        if self.state == DriveState.BOOT:
+        if self.state == _BOOT:
             self.counters.while_booting += 1
             return _NOTHING
         if cmd.seq == self._last_seq:
@@ -388,14 +398,14 @@ class DriveBoard(_Board):
         self._cmd = cmd
         st = self.state
         changed = False
-        if st == DriveState.FAULT:
+        if st == _FAULT:
             if rising and not cmd.enable and now >= self._cause_until:
                 changed = self._fire(DriveEvent.CLEAR, now)
         elif not cmd.enable:
             changed = self._fire(DriveEvent.DISABLE, now)
-        elif st == DriveState.DISABLED:
+        elif st == _DISABLED:
             changed = self._fire(DriveEvent.ENABLE, now)
-        elif st == DriveState.ENABLING and now >= self._enable_at - EPS:
+        elif st == _ENABLING and now >= self._enable_at - EPS:
             changed = self._fire(DriveEvent.ENABLE_DONE, now)
         if not changed:
             self._apply_command()
@@ -410,7 +420,7 @@ class DriveBoard(_Board):
         event: DriveEvent = DriveEvent.FAULT,
     ) -> tuple[Message, ...]:
         """Fault with `code` at `now`; a ClearFault cannot clear it before `cause_until` [s]."""
-        if self.state == DriveState.FAULT:
+        if self.state == _FAULT:
             cause_until = max(cause_until, self._cause_until)
         self._cause_until = cause_until
         return (self.status(),) if self._fire(event, now, code) else _NOTHING
@@ -419,7 +429,7 @@ class DriveBoard(_Board):
 
     def watchdog_expiry(self) -> float:
         """Time [s] at which the watchdog trips if no valid command comes (inf if not armed)."""
-        if self.state in (DriveState.ENABLING, DriveState.ENABLED):
+        if self.state in (_ENABLING, _ENABLED):
             return self._last_valid + self._watchdog + EPS
         return INF
 
@@ -431,11 +441,11 @@ class DriveBoard(_Board):
     def next_torque_event(self) -> float:
         """Earliest timer that changes the applied torque: boot, enable done, watchdog."""
         st = self.state
-        if st == DriveState.ENABLED:
+        if st == _ENABLED:
             return self._last_valid + self._watchdog + EPS
-        if st == DriveState.ENABLING:
+        if st == _ENABLING:
             return min(self._enable_at, self._last_valid + self._watchdog + EPS)
-        return self._boot_at if st == DriveState.BOOT else INF
+        return self._boot_at if st == _BOOT else INF
 
     def next_deadline(self) -> float:
         """Earliest time [s] at which `tick` has something to do."""
@@ -444,7 +454,7 @@ class DriveBoard(_Board):
     def tick(self, now: float) -> tuple[Message, ...]:
         """Timers at `now`: boot, watchdog, enable delay, 10 ms status, 100 ms heartbeat."""
         out: list[Message] = []
-        if self.state == DriveState.BOOT and now >= self._boot_at - EPS:
+        if self.state == _BOOT and now >= self._boot_at - EPS:
             self._fire(DriveEvent.BOOTED, now)
             out.append(self.status())
         if now >= self.watchdog_expiry():
@@ -453,7 +463,7 @@ class DriveBoard(_Board):
             out.append(self.status())
         if now >= self._enable_at - EPS and self._fire(DriveEvent.ENABLE_DONE, now):
             out.append(self.status())
-        if self.state != DriveState.BOOT and now >= self._next_status - EPS:
+        if self.state != _BOOT and now >= self._next_status - EPS:
             while self._next_status <= now + EPS:
                 self._next_status += self.status_period
             if not out:

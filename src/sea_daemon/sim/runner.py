@@ -8,6 +8,8 @@ the simulator at the clock's `now` on each arrival. `serve` opens the bus (pytho
 from __future__ import annotations
 
 import dataclasses
+import logging
+import math
 import signal
 import threading
 from collections.abc import Callable
@@ -22,6 +24,7 @@ from rich.table import Table
 from sea_daemon.config import Config, load_config
 from sea_daemon.errors import BusError, SeaError
 from sea_daemon.protocol.codec import Codec, load_codec
+from sea_daemon.protocol.messages import DriveState, FaultCode
 from sea_daemon.runtime.clock import Clock, MonotonicClock
 from sea_daemon.sim.bench import SimulatedSea
 from sea_daemon.sim.faults import FaultPlan
@@ -29,21 +32,82 @@ from sea_daemon.sim.sensors import spring_encoder_step
 
 __all__ = ["describe", "open_bus", "run_realtime", "serve"]
 
+log = logging.getLogger(__name__)
+
 
 def run_realtime(
     sim: SimulatedSea,
     clock: Clock,
     stop: threading.Event,
-    idle_period: float = 0.0005,
+    idle_period: float = 0.01,
 ) -> None:
     """Serve the bus in real time until `stop` is set: wait for a frame (at most until the next
-    timer, and never longer than `idle_period` [s]), then `sim.step(clock.now(), frame)`."""
+    timer, and never longer than `idle_period` [s]), then `sim.step(clock.now(), frame)`.
+
+    Every timer (status, heartbeats, the drive's watchdog and enable delay, fault boundaries,
+    delayed frames) is in `sim.next_deadline()` and a frame ends the wait at once, so a long
+    `idle_period` loses nothing; it only bounds how long `stop` takes (0.5 ms made an idle
+    simulator wake 2000 times a second: a whole CPU under emulation, GIL churn in-process).
+
+    Like real boards, the simulator survives a bus that goes down (its timers, the drive's
+    watchdog included, keep running) and logs each drive state change with its own clock."""
     bus = sim.bus
+    drive = sim.drive
+    last = (drive.state, drive.fault_code)
+    valid = drive.counters.valid
+    last_valid = -math.inf
+    bus_down = False
     while not stop.is_set():
         now = clock.now()
         timeout = min(sim.next_deadline() - now, idle_period)
-        frame = bus.recv(timeout if timeout > 0.0 else 0.0)
-        sim.step(clock.now(), frame)
+        watchdog_at = drive.watchdog_expiry()
+        error: Exception | None = None
+        frame = None
+        try:
+            frame = bus.recv(timeout if timeout > 0.0 else 0.0)
+        except (can.CanError, OSError) as exc:
+            error = exc
+        step_at = clock.now()
+        try:
+            sim.step(step_at, frame)  # frames handled before an error stay handled
+        except (can.CanError, OSError) as exc:
+            error = exc
+        if error is not None:
+            if not bus_down:
+                log.warning("sim: bus error (%s); the boards keep running", error)
+            bus_down = True
+            stop.wait(idle_period)  # no hot loop on a bus that keeps failing
+        elif bus_down and frame is not None:
+            bus_down = False
+            log.warning("sim: receiving again")
+        state = (drive.state, drive.fault_code)
+        if state != last:
+            # a watchdog fault of this step came before its frames: last_valid is still the old one
+            _log_drive_change(last, state, step_at, watchdog_at, last_valid)
+            last = state
+        if drive.counters.valid != valid:
+            valid = drive.counters.valid
+            last_valid = step_at
+
+
+def _log_drive_change(
+    before: tuple[int, int], after: tuple[int, int], now: float, watchdog_at: float, last_valid: float
+) -> None:
+    """One log line per drive state change, in the simulator's clock [s]."""
+    name = f"{DriveState(after[0]).name}" + (f" {FaultCode(after[1]).name}" if after[1] else "")
+    if after[1] == FaultCode.WATCHDOG and math.isfinite(watchdog_at):
+        log.info(
+            "sim: drive %s -> %s: last valid DRIVE_CMD at t=%.6f s, torque zero at t=%.6f s "
+            "(%.3f ms later), noticed at t=%.6f s",
+            DriveState(before[0]).name,
+            name,
+            last_valid,
+            watchdog_at,
+            (watchdog_at - last_valid) * 1e3,
+            now,
+        )
+    else:
+        log.info("sim: drive %s -> %s at t=%.6f s", DriveState(before[0]).name, name, now)
 
 
 def open_bus(interface: str, channel: str, bitrate: int | None = None) -> can.BusABC:

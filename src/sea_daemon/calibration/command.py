@@ -1,0 +1,219 @@
+"""`sea calibrate`: pick the rig, run the routine with rich progress, write, print (or JSON).
+
+`--sim` runs on the built-in simulated SEA in lockstep, starting from
+`config/sim-miscalibrated.yaml` (a nominal config deliberately off the simulator's truth) unless
+`--config` names another; otherwise the daemon's engine runs in real time on `--interface` /
+`--channel` (default from the config) in this process. The first Ctrl-C stops the actuator and
+aborts cleanly (exit 130); an abort for any other reason exits 1; nothing is written either way.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import logging
+import signal
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from sea_daemon.calibration.report import write_outputs
+from sea_daemon.calibration.rig import CalibrationAbort, DaemonRig, LockstepRig, Rig
+from sea_daemon.calibration.routine import (
+    STEPS,
+    CalibrationResult,
+    Reporter,
+    calibration_config,
+    plan_for,
+    run_calibration,
+)
+from sea_daemon.config import Config, load_config
+
+__all__ = ["RichReporter", "run_command"]
+
+SIM_CONFIG = "config/sim-miscalibrated.yaml"
+DEFAULT_CONFIG = "config/cpea.yaml"
+DEFAULT_OUT = "config/calibration"
+
+
+class RichReporter(Reporter):
+    """A plain line per step and result, and a progress bar while the actuator moves (stderr)."""
+
+    def __init__(self, console: Console) -> None:
+        self.console = console
+        self._progress: Progress | None = None
+        self._task: TaskID | None = None
+
+    def step(self, index: int, name: str, why: str) -> None:
+        """Announce a step and start its progress bar."""
+        self._stop_bar()
+        self.console.print(f"[bold cyan]{index}/{len(STEPS)} {name}[/]: {why}", highlight=False)
+        self._progress = Progress(
+            TextColumn(f"  {name}"),
+            BarColumn(),
+            TextColumn("{task.percentage:>3.0f}%"),
+            TimeElapsedColumn(),
+            console=self.console,
+            transient=True,
+            disable=not self.console.is_terminal,
+        )
+        self._progress.start()
+        self._task = self._progress.add_task(name, total=1.0)
+
+    def progress(self, fraction: float) -> None:
+        """Advance the bar of the running step."""
+        if self._progress is not None and self._task is not None:
+            self._progress.update(self._task, completed=fraction)
+
+    def info(self, text: str) -> None:
+        """A result line under the step."""
+        self._stop_bar()
+        self.console.print(f"  {text}", highlight=False)
+
+    def warn(self, text: str) -> None:
+        """A warning line."""
+        self._stop_bar()
+        self.console.print(f"  [yellow]warning:[/] {text}", highlight=False)
+
+    def close(self) -> None:
+        """Remove any bar left."""
+        self._stop_bar()
+
+    def _stop_bar(self) -> None:
+        if self._progress is not None:
+            self._progress.stop()
+            self._progress = None
+            self._task = None
+
+
+class _DropDisableLog(logging.Filter):
+    """The engine logs every safe-state entry as an error; the routine's own stop is not one."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "disabled by request" not in record.getMessage()
+
+
+@contextlib.contextmanager
+def _sigint_sets(event: threading.Event) -> Iterator[None]:
+    """While inside, SIGINT sets `event` (the rig stops at its next check) instead of raising."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, lambda *_: event.set())
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _config_path(args: argparse.Namespace) -> str | None:
+    if args.config:
+        return str(args.config)
+    for candidate in ((SIM_CONFIG,) if args.sim else ()) + (DEFAULT_CONFIG,):
+        if Path(candidate).exists():
+            return candidate
+    return None
+
+
+def _make_rig(args: argparse.Namespace, cfg: Config) -> Rig:
+    run_cfg = calibration_config(cfg)
+    if args.sim:
+        faults = None
+        if getattr(args, "faults", None):
+            from sea_daemon.sim.faults import FaultPlan
+
+            faults = FaultPlan.from_yaml(args.faults)
+        return LockstepRig(run_cfg, faults)
+    return DaemonRig(
+        run_cfg,
+        args.interface or cfg.bus.interface,
+        args.channel or cfg.bus.channel,
+        socket_path=getattr(args, "socket", None),
+    )
+
+
+def _summary_table(r: CalibrationResult) -> Table:
+    a = r.cfg.actuator
+    t = Table(title=f"calibration of {r.calibration.actuator_id}")
+    for col in ("parameter", "identified", "nominal", "change"):
+        t.add_column(col, justify="right" if col != "parameter" else "left")
+
+    def row(name: str, v: float, sd: float, nominal: float | None, fmt: str, unit: str) -> None:
+        change = f"{v / nominal - 1.0:+.1%}" if nominal else ""
+        t.add_row(name, f"{v:{fmt}} ± {sd:.2g} {unit}", f"{nominal:{fmt}}" if nominal else "", change)
+
+    row("K_s", r.spring.K_s.value, r.spring.K_s.sigma, a.spring_stiffness, ".1f", "N m/rad")
+    row("J_m (motor)", r.motor.J_m.value, r.motor.J_m.sigma, a.motor_inertia_motor, ".4g", "kg m^2")
+    row("B_m (motor)", r.motor.B_m.value, r.motor.B_m.sigma, a.motor_damping_motor, ".4g", "N m s/rad")
+    row("offset", r.spring.offset.value, r.spring.offset.sigma, None, ".3f", "N m")
+    row("offset width", r.spring.offset_width.value, r.spring.offset_width.sigma, None, ".3f", "N m")
+    t.add_row("H (measured / resolution)", f"{r.noise.H:.3f} / {r.noise.H_resolution:.3f}", "", "")
+    t.add_row("omega_Q", f"{r.tuning.omega_q_hz:.2f} Hz", f"{r.cfg.control.omega_q_hz:g}", "")
+    return t
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """Run `sea calibrate` with parsed `args`; returns the exit code."""
+    from sea_daemon.service.app import codec_for
+
+    console = Console(stderr=True)
+    out = Console()
+    cfg = load_config(_config_path(args))
+    plan = plan_for(cfg, quick=bool(getattr(args, "quick", False)), torque=getattr(args, "torque", None))
+    rig = _make_rig(args, cfg)
+    reporter = RichReporter(console)
+    paths: dict[str, Path] = {}
+
+    def write(result: CalibrationResult) -> None:
+        cal, report = write_outputs(result, args.out or DEFAULT_OUT)
+        paths.update(path=cal, report=report / "report.md")
+
+    engine_log = logging.getLogger("sea_daemon.service.engine")
+    quiet = _DropDisableLog()
+    engine_log.addFilter(quiet)
+    console.print(
+        f"calibrating {cfg.actuator.id} on {rig.source or 'the bus'}: about {plan.motion_s:.0f} s of motion; "
+        "keep the output fixed to the torque sensor (Ctrl-C stops at zero torque)",
+        highlight=False,
+    )
+    try:
+        with _sigint_sets(rig.stop):
+            result = run_calibration(
+                rig,
+                cfg,
+                plan=plan,
+                reporter=reporter,
+                protocol_version=codec_for(cfg).protocol_version,
+                write=write,
+            )
+    except CalibrationAbort as exc:
+        reporter.close()
+        if args.json:
+            print(json.dumps({"ok": False, "reason": exc.reason, "interrupted": exc.interrupted}))
+        console.print(
+            f"[bold red]calibration aborted:[/] {exc.reason}. The actuator is at zero torque with the drive "
+            "disabled; nothing was written.",
+            highlight=False,
+        )
+        return 130 if exc.interrupted else 1
+    finally:
+        reporter.close()
+        engine_log.removeFilter(quiet)
+    summary: dict[str, Any] = {**result.summary(), **{k: str(v) for k, v in paths.items()}}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        out.print(_summary_table(result))
+        out.print(
+            f"{result.elapsed_s:.1f} s of motion. Calibration: {paths.get('path')}; "
+            f"report: {paths.get('report')}. "
+            f"Run on it: sea daemon --calibration {paths.get('path')}",
+            highlight=False,
+        )
+    return 0

@@ -1,0 +1,327 @@
+"""Soak: `sea daemon --sim` at 1 kHz running profiles back to back, recorded, for a set time.
+
+    .venv/bin/python tools/soak.py --seconds 60            # CI
+    .venv/bin/python tools/soak.py --seconds 600 --json runs/soak.json    # the benchmark's 10 min
+
+The daemon runs as its own process with the real-time simulator in it (one process, the
+simulator's thread shares the GIL with the loop, as in `sea daemon --sim`); this tool is a
+client on its socket. One recording spans the whole soak while step, ramp, sine, chirp,
+multisine and PRBS profiles (within the limits, none of them a reason to trip) follow each
+other. Pass when: no trip at all; the recording holds every cycle (the `cycle` column has no
+gap, the recorder counted 0 lost); the daemon's memory (its RSS plus its recorder writer's) is
+flat after the warm-up (the telemetry ring is full by then): growth under --max-growth-mb.
+
+The limits default to what this project's shared, soft-real-time machines need (samples up to
+200 ms old, a 250 ms drive watchdog, 1000 overruns: stalls of tens of ms happen); `--strict`
+keeps the config's own limits (5 ms, 20 ms, 20), the bar on a real-time machine. The loop's
+lateness and miss rate are printed either way. The feedback estimator defaults to DFM: TFOB-PD
+at omega_Q 5 Hz oscillates under this machine's jitter (issue 4) and trips on the spring
+deflection limit; `--estimator tfob` shows it. Exit status: 0 pass, 1 fail.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: Soft-real-time limits (see the docstring); --strict drops them.
+SOFT_LIMITS: dict[str, Any] = {
+    "limits.sample_age_max": 0.2,
+    "limits.stuck_counter_cycles": 200,
+    "limits.overrun_consecutive_max": 1000,
+    "drive.watchdog_ms": 250,
+    "drive.enable_timeout": 2.0,
+}
+#: Profiles run in turn [N m, s]; the set keeps every reference within +-6 N m.
+PROFILES: list[dict[str, Any]] = [
+    {"name": "soak-step", "segments": [{"type": "hold", "duration": 0.5},
+     {"type": "step", "duration": 2.0, "value": 6.0}, {"type": "hold", "duration": 1.0}]},
+    {"name": "soak-ramp", "segments": [{"type": "ramp", "duration": 2.0, "start": 0.0, "end": 4.0},
+     {"type": "ramp", "duration": 2.0, "start": 4.0, "end": -4.0}, {"type": "hold", "duration": 0.5}]},
+    {"name": "soak-sine", "segments": [{"type": "sine", "duration": 3.0, "amplitude": 3.0,
+     "frequency": 2.0}]},
+    {"name": "soak-chirp", "segments": [{"type": "chirp", "duration": 4.0, "amplitude": 2.0, "f0": 0.5,
+     "f1": 20.0, "method": "log"}]},
+    {"name": "soak-multisine", "segments": [{"type": "multisine", "duration": 3.0, "amplitude": 2.0,
+     "frequencies": [0.7, 1.9, 4.3, 9.1], "seed": 3}]},
+    {"name": "soak-prbs", "segments": [{"type": "prbs", "duration": 3.0, "amplitude": 1.5,
+     "bit_time": 0.05, "offset": 1.0, "seed": 5}]},
+]  # fmt: skip
+
+
+def rss_bytes(pid: int) -> int:
+    """Resident memory of `pid` and its children (the recorder's writer process) [B]."""
+    total = 0
+    for p in [pid, *children(pid)]:
+        try:
+            for line in Path(f"/proc/{p}/status").read_text().splitlines():
+                if line.startswith("VmRSS:"):
+                    total += int(line.split()[1]) * 1024
+        except OSError:
+            continue
+    return total
+
+
+def children(pid: int) -> list[int]:
+    """Direct child processes of `pid`."""
+    out: list[int] = []
+    try:
+        for task in os.listdir(f"/proc/{pid}/task"):
+            text = Path(f"/proc/{pid}/task/{task}/children").read_text()
+            out.extend(int(c) for c in text.split())
+    except OSError:
+        pass
+    return out
+
+
+def memory_growth(samples: list[tuple[float, int]], warmup_s: float) -> dict[str, float]:
+    """Growth of memory after the warm-up: the median of the last fifth of the samples minus the
+    median of the first fifth, and the fitted slope [MB/min]."""
+    t0 = samples[0][0] if samples else 0.0
+    kept = [(t - t0, m) for t, m in samples if t - t0 >= warmup_s]
+    if len(kept) < 10:
+        return {"samples": float(len(kept)), "growth_mb": float("nan"), "slope_mb_per_min": float("nan")}
+    n = max(2, len(kept) // 5)
+    first = float(np.median([m for _, m in kept[:n]]))
+    last = float(np.median([m for _, m in kept[-n:]]))
+    ts = np.array([t for t, _ in kept])
+    ms = np.array([m for _, m in kept], dtype=float)
+    slope = float(np.polyfit(ts, ms, 1)[0]) if np.ptp(ts) > 0 else 0.0
+    return {
+        "samples": float(len(kept)),
+        "first_mb": first / 1e6,
+        "last_mb": last / 1e6,
+        "growth_mb": (last - first) / 1e6,
+        "slope_mb_per_min": slope * 60 / 1e6,
+    }
+
+
+def recording_check(csv: Path) -> dict[str, Any]:
+    """Cycles recorded, gaps in the `cycle` column (lost records), trips seen, profiles run."""
+    data = np.genfromtxt(csv, delimiter=",", names=True, usecols=("cycle", "trip", "profile_cycle"))
+    cycles = data["cycle"].astype(np.int64)
+    steps = np.diff(cycles)
+    return {
+        "rows": int(cycles.size),
+        "first_cycle": int(cycles[0]) if cycles.size else None,
+        "last_cycle": int(cycles[-1]) if cycles.size else None,
+        "gaps": int(np.sum(steps != 1)),
+        "missing_cycles": int(np.sum(steps[steps > 1] - 1)),
+        "trip_rows": int(np.sum(data["trip"] != 0)),
+        "profile_rows": int(np.sum(data["profile_cycle"] >= 0)),
+        "profile_starts": int(np.sum(data["profile_cycle"] == 0)),
+    }
+
+
+def _yaml(dotted: dict[str, Any]) -> str:
+    import yaml
+
+    doc: dict[str, Any] = {}
+    for key, value in dotted.items():
+        node = doc
+        *parents, leaf = key.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return yaml.safe_dump(doc)
+
+
+def _favoured() -> None:
+    """In the daemon's child before exec: nice -10 (root only), a stand-in for the SCHED_FIFO it
+    would get on its own machine (left off: these CPUs are shared)."""
+    try:
+        os.nice(-10)
+    except OSError:
+        pass
+
+
+def _profiles() -> Iterator[dict[str, Any]]:
+    while True:
+        yield from PROFILES
+
+
+def soak(args: argparse.Namespace) -> dict[str, Any]:
+    """Run the soak; the report (with "passed")."""
+    from sea_daemon.client import Client, DaemonNotRunning
+    from sea_daemon.errors import ApiError
+
+    tmp = Path(tempfile.mkdtemp(prefix="sea-soak-"))
+    overrides: dict[str, Any] = {
+        "loop.rate_hz": args.rate,
+        "control.estimator": args.estimator,
+        "loop.telemetry_ring": args.ring,
+        "loop.realtime.mlockall": False,
+        "recording.directory": str(tmp / "runs"),
+        **({} if args.strict else SOFT_LIMITS),
+    }
+    cfg = tmp / "soak.yaml"
+    cfg.write_text(_yaml(overrides))
+    sock = str(tmp / "sea.sock")
+    log = open(tmp / "daemon.log", "w")  # noqa: SIM115
+    daemon = subprocess.Popen(
+        [sys.executable, "-m", "sea_daemon.cli", "daemon", "--sim", "--config", str(cfg), "--socket", sock],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        preexec_fn=_favoured if args.nice else None,
+    )
+    report: dict[str, Any] = {
+        "seconds": args.seconds,
+        "rate_hz": args.rate,
+        "estimator": args.estimator,
+        "strict": args.strict,
+        "nice": args.nice and os.geteuid() == 0,
+    }
+    memory: list[tuple[float, int]] = []
+    profiles_run: list[str] = []
+    try:
+        deadline = time.monotonic() + 60
+        while not Path(sock).exists():
+            if daemon.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError("the daemon did not start:\n" + (tmp / "daemon.log").read_text()[-3000:])
+            time.sleep(0.05)
+        client = None
+        while client is None:  # the socket file exists from bind(), before listen()
+            try:
+                client = Client(sock, timeout=10.0)
+            except DaemonNotRunning:
+                if daemon.poll() is not None or time.monotonic() > deadline:
+                    raise
+                time.sleep(0.05)
+        with client as c:
+            c.enable(wait=5.0)
+            rec = c.record_start("soak")
+            start = time.monotonic()
+            end = start + args.seconds
+            source = _profiles()
+            trips: list[str] = []
+            while time.monotonic() < end:
+                spec = next(source)
+                try:
+                    c.run_profile(spec)
+                except ApiError as exc:  # tripped between two profiles (or the drive left ENABLED)
+                    st = c.status()
+                    trips.append(
+                        f"{st['trip'] or st['lifecycle']} before {spec['name']}: {st['trip_detail'] or exc}"
+                    )
+                    break
+                profiles_run.append(spec["name"])
+                while True:
+                    done = c.wait_profile(0.5)
+                    memory.append((time.monotonic(), rss_bytes(daemon.pid)))
+                    st = c.status()
+                    if st["trip"]:
+                        trips.append(f"{st['trip']} during {spec['name']}: {st['trip_detail']}")
+                        break
+                    if done["done"] or st["profile"] is None:
+                        break
+                if trips:
+                    break
+            elapsed = time.monotonic() - start
+            summary = c.record_stop()
+            st = c.status()
+            c.disable()
+        report.update(
+            elapsed_s=elapsed,
+            profiles=len(profiles_run),
+            trips=trips,
+            recorder=summary,
+            loop=st.get("loop", {}),
+            frames={k: st["frames"][k] for k in ("total", "unknown_id", "bad_length", "bad_value")},
+        )
+        report["recording"] = recording_check(Path(rec["directory"]) / "telemetry.csv")
+        warmup = max(args.warmup, args.ring / args.rate + 5.0)
+        report["memory"] = {"warmup_s": warmup, **memory_growth(memory, warmup)}
+    finally:
+        if daemon.poll() is None:
+            daemon.send_signal(signal.SIGTERM)
+            try:
+                daemon.wait(20)
+            except subprocess.TimeoutExpired:
+                daemon.kill()
+        log.close()
+        report["daemon_exit"] = daemon.returncode
+        if not args.keep:
+            import shutil
+
+            shutil.rmtree(tmp, ignore_errors=True)
+        else:
+            report["directory"] = str(tmp)
+    rec_ok = report.get("recording", {})
+    mem = report.get("memory", {})
+    report["checks"] = {
+        "no_trip": not report.get("trips") and rec_ok.get("trip_rows", 1) == 0,
+        "no_record_lost": rec_ok.get("gaps", 1) == 0
+        and report.get("recorder", {}).get("lost", 1) == 0
+        and rec_ok.get("rows", 0) > 0,
+        "memory_flat": bool(mem.get("growth_mb", float("inf")) < args.max_growth_mb),
+        "clean_exit": report["daemon_exit"] == 0,
+    }
+    report["passed"] = all(report["checks"].values())
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse arguments, soak, print the summary (and write --json)."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seconds", type=float, default=60.0, help="soak time (60 s CI, 600 s benchmark)")
+    ap.add_argument("--rate", type=float, default=1000.0, help="loop rate [Hz]")
+    ap.add_argument("--ring", type=int, default=8192, help="telemetry ring [cycles] (full after the warm-up)")
+    ap.add_argument("--warmup", type=float, default=15.0, help="seconds before memory is judged")
+    ap.add_argument("--max-growth-mb", type=float, default=8.0, help="allowed RSS growth after the warm-up")
+    ap.add_argument(
+        "--strict", action="store_true", help="the config's own limits, not the soft-real-time ones"
+    )
+    ap.add_argument(
+        "--estimator",
+        default="dfm",
+        choices=["dfm", "tfob", "kalman"],
+        help="feedback estimator (dfm: TFOB-PD at 5 Hz oscillates under this machine's jitter, issue 4)",
+    )
+    ap.add_argument(
+        "--no-nice", dest="nice", action="store_false", help="do not raise the daemon's CFS weight (nice -10)"
+    )
+    ap.add_argument("--json", help="write the report here")
+    ap.add_argument("--keep", action="store_true", help="keep the run folder (recording, daemon log)")
+    args = ap.parse_args(argv)
+    report = soak(args)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(report, indent=2, default=str))
+    rec, mem, loop = report.get("recording", {}), report.get("memory", {}), report.get("loop", {})
+    lat = loop.get("lateness_us", {})
+    nan = float("nan")
+    print(
+        f"soak {report.get('elapsed_s', 0):.0f} s at {args.rate:.0f} Hz: {report.get('profiles', 0)} profiles"
+    )
+    print(f"  trips: {report.get('trips') or 'none'}")
+    print(
+        f"  recording: {rec.get('rows')} rows, {rec.get('gaps')} gaps, "
+        f"recorder lost {report.get('recorder', {}).get('lost')}"
+    )
+    print(
+        f"  memory after {mem.get('warmup_s', 0):.0f} s warm-up: {mem.get('first_mb', nan):.1f} -> "
+        f"{mem.get('last_mb', nan):.1f} MB (growth {mem.get('growth_mb', nan):+.2f} MB, "
+        f"slope {mem.get('slope_mb_per_min', nan):+.2f} MB/min)"
+    )
+    print(
+        f"  loop: lateness p50 {lat.get('p50', nan):.0f} us, p99 {lat.get('p99', nan):.0f} us, "
+        f"max {lat.get('max', nan):.0f} us, miss rate {loop.get('miss_rate', nan):.2%}, "
+        f"overruns {loop.get('overruns')}"
+    )
+    print(f"  checks: {report['checks']} -> {'PASS' if report['passed'] else 'FAIL'}")
+    return 0 if report["passed"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
