@@ -172,3 +172,13 @@ def test_the_table_in_docs_matches_this_run() -> None:
     assert fc.DOC.read_text() == text, (
         "docs/fault-campaign.md is stale: python tools/fault_campaign.py --write"
     )
+
+
+def test_the_readme_shows_the_table_in_docs() -> None:
+    """The README's fault-campaign table is docs/fault-campaign.md's, row for row."""
+    doc_rows = [line for line in fc.DOC.read_text().splitlines() if line.startswith("|")]
+    readme = (fc.DOC.parent.parent / "README.md").read_text()
+    missing = [row for row in doc_rows if row not in readme]
+    assert doc_rows and not missing, (
+        f"README.md lacks {len(missing)} table rows: paste docs/fault-campaign.md's"
+    )

@@ -446,3 +446,15 @@ def hold_torque(d: DaemonProc, value: float, hold: float = 120.0) -> dict[str, A
         st: dict[str, Any] = wait_for(lambda: reached(c.status()), 20.0 * SLOW, f"{value} N m", (d.proc,))
     assert st["trip"] is None and st["lifecycle"] == "active", (st["trip"], st["trip_detail"], st["events"])
     return st
+
+
+def tripped(d: DaemonProc, drive_fault: bool = False) -> dict[str, Any] | None:
+    """The status once a trip is latched and its safe state reached (the actuator inactive; and
+    the drive in FAULT if asked). The API reads the loop's state without stopping it, so one
+    snapshot can show the trip before the same cycle's deactivation: wait for both."""
+    st = d.status()
+    if st["trip"] is None or st["lifecycle"] != "inactive":
+        return None
+    if drive_fault and st["drive_state"] != "FAULT":
+        return None
+    return st

@@ -12,6 +12,7 @@ from __future__ import annotations
 import itertools
 import math
 import re
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +27,7 @@ from socketcan_helpers import (
     enable,
     hold_torque,
     need_tools,
+    tripped,
     wait_for,
 )
 
@@ -173,7 +175,7 @@ def test_cansend_estop_trips_the_daemon_and_the_drive(
     before = _frames(active)
     cansend("vcan0", frame)
     st = wait_for(
-        lambda: (s := active.status())["trip"] and s["drive_state"] == "FAULT" and s,
+        partial(tripped, active, drive_fault=True),
         10.0 * SLOW,
         "ESTOP trip",
         (active.proc,),

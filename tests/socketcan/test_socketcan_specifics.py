@@ -21,6 +21,7 @@ import contextlib
 import re
 import time
 from collections.abc import Iterator
+from functools import partial
 from pathlib import Path
 
 import can
@@ -35,6 +36,7 @@ from socketcan_helpers import (
     hold_torque,
     ip_link,
     need_tools,
+    tripped,
     wait_for,
 )
 
@@ -183,7 +185,7 @@ def test_error_frames_passive_and_bus_off(active: DaemonProc) -> None:
         assert st["frames"]["error_frames"] >= 1
         assert st["trip"] is None and st["lifecycle"] == "active", (st["trip"], st["events"][-3:])
         cansend("vcan0", "20000040#0000000000000000")  # CAN_ERR_BUSOFF
-        st = wait_for(lambda: (s := active.status())["trip"] and s, 10.0 * SLOW, "bus-off trip")
+        st = wait_for(partial(tripped, active), 10.0 * SLOW, "bus-off trip", (active.proc,))
         assert st["trip"] == "BUS_OFF" and st["bus"]["state"] == "ERROR", (st["trip"], st["bus"])
         assert st["lifecycle"] == "inactive"
         with active.client() as c, pytest.raises(ApiError):
@@ -213,7 +215,7 @@ def test_link_down_trips_to_safe_state_and_recovers(bench: Bench, active: Daemon
     assert bench.sim is not None
     sim_log = len(bench.sim.log_text())
     with link_down("vcan0"):
-        st = wait_for(lambda: (s := active.status())["trip"] and s, 10.0 * SLOW, "trip on link down")
+        st = wait_for(partial(tripped, active), 10.0 * SLOW, "trip on link down", (active.proc,))
         assert st["trip"] == "BUS_ERROR", (st["trip"], st["trip_detail"])
         assert st["lifecycle"] == "inactive" and st["bus"]["error"], st["bus"]
         wait_for(lambda: "FAULT WATCHDOG" in bench.sim.log_text()[sim_log:], 10.0 * SLOW, "drive watchdog")
