@@ -12,19 +12,10 @@ import pytest
 import yaml
 
 from sea_daemon.cli import build_parser, main
-from sea_daemon.config import load_config
+from sea_daemon.config import SHARED_MACHINE_OVERRIDES, load_config
 from sea_daemon.service.app import Daemon
 
-SOFT_RT = {
-    "loop.rate_hz": 500,
-    "control.estimator": "dfm",
-    "limits.sample_age_max": 0.2,
-    "limits.stuck_counter_cycles": 100,
-    "limits.overrun_consecutive_max": 1000,
-    "drive.watchdog_ms": 250,
-    "loop.realtime.sched_fifo_priority": 0,
-    "loop.realtime.mlockall": False,
-}
+SOFT_RT = {**SHARED_MACHINE_OVERRIDES, "control.estimator": "dfm"}
 
 
 @pytest.fixture(scope="module")

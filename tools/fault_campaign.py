@@ -40,6 +40,8 @@ from typing import Any
 
 import numpy as np
 
+from sea_daemon.config import SHARED_MACHINE_OVERRIDES, overrides_yaml
+
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "fault-campaign.md"
 FAULT_T0 = 0.5  # onset of every lockstep fault [s]
@@ -49,24 +51,15 @@ BOARDS = ("drive", "spring", "tsensor")
 MCAST_GROUP = "239.74.163.2"
 #: Real-time bounds the tests assert and the table shows.
 API_TIMEOUT_S = 5.0
-#: Daemon.stop closes the API and the recording before it e-stops: 68 to 305 ms measured here
-#: from SIGTERM to the zero command (notes of issue 11); the bound asserted is generous.
+#: Daemon.stop e-stops first, then closes the API and the recording (it used to close them
+#: first: 68 to 305 ms from SIGTERM to the zero command); the bound asserted is generous.
 SIGTERM_SAFE_MAX_S = 1.0
 #: The drive's command watchdog in the cross-process rows: 100 ms, not the 20 ms default, so that
 #: a daemon starved for tens of ms on this shared 2-CPU machine does not trip it before the signal.
 SIGNAL_WATCHDOG_MS = 100
 #: Real-time daemon settings for this shared soft-real-time machine (stalls of tens of ms):
 #: lenient sample ages and overrun counts, a slower loop; the watchdog stays the protocol's.
-SOFT_RT = {
-    "loop.rate_hz": 500.0,
-    "control.estimator": "dfm",
-    "limits.sample_age_max": 0.2,
-    "limits.stuck_counter_cycles": 100,
-    "limits.overrun_consecutive_max": 1000,
-    "drive.watchdog_ms": 250,
-    "loop.realtime.sched_fifo_priority": 0,
-    "loop.realtime.mlockall": False,
-}
+SOFT_RT = {**SHARED_MACHINE_OVERRIDES, "control.estimator": "dfm"}
 
 
 class Unavailable(Exception):
@@ -563,7 +556,7 @@ def signal_worker(sig: str) -> dict[str, Any]:
         "control.kd": 0.0,
         "recording.directory": str(tmp / "runs"),
     }
-    cfg_path.write_text(_yaml_of(overrides))
+    cfg_path.write_text(overrides_yaml(overrides))
     sea = [sys.executable, "-m", "sea_daemon.cli"]
     bus_args = ["--interface", "udp_multicast", "--channel", MCAST_GROUP]
     sim_log = open(tmp / "sim.log", "w")  # noqa: SIM115
@@ -690,19 +683,6 @@ def _connect(sock: str, daemon: subprocess.Popen[Any], wait: float = 30.0) -> An
             if daemon.poll() is not None or time.monotonic() > deadline:
                 raise
             time.sleep(0.05)
-
-
-def _yaml_of(dotted: dict[str, Any]) -> str:
-    import yaml
-
-    doc: dict[str, Any] = {}
-    for key, value in dotted.items():
-        node = doc
-        *parents, leaf = key.split(".")
-        for part in parents:
-            node = node.setdefault(part, {})
-        node[leaf] = value
-    return yaml.safe_dump(doc)
 
 
 def row_sigterm() -> Outcome:

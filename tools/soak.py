@@ -35,6 +35,8 @@ from typing import Any
 
 import numpy as np
 
+from sea_daemon.config import overrides_yaml
+
 #: Soft-real-time limits (see the docstring); --strict drops them.
 SOFT_LIMITS: dict[str, Any] = {
     "limits.sample_age_max": 0.2,
@@ -124,19 +126,6 @@ def recording_check(csv: Path) -> dict[str, Any]:
     }
 
 
-def _yaml(dotted: dict[str, Any]) -> str:
-    import yaml
-
-    doc: dict[str, Any] = {}
-    for key, value in dotted.items():
-        node = doc
-        *parents, leaf = key.split(".")
-        for part in parents:
-            node = node.setdefault(part, {})
-        node[leaf] = value
-    return yaml.safe_dump(doc)
-
-
 def _favoured() -> None:
     """In the daemon's child before exec: nice -10 (root only), a stand-in for the SCHED_FIFO it
     would get on its own machine (left off: these CPUs are shared)."""
@@ -166,7 +155,7 @@ def soak(args: argparse.Namespace) -> dict[str, Any]:
         **({} if args.strict else SOFT_LIMITS),
     }
     cfg = tmp / "soak.yaml"
-    cfg.write_text(_yaml(overrides))
+    cfg.write_text(overrides_yaml(overrides))
     sock = str(tmp / "sea.sock")
     log = open(tmp / "daemon.log", "w")  # noqa: SIM115
     daemon = subprocess.Popen(

@@ -443,7 +443,12 @@ def load_config(path: str | Path | None = None, overrides: Mapping[str, Any] | N
         if loaded is not None and not isinstance(loaded, Mapping):
             raise ConfigError([f"top level must be a mapping, got {type(loaded).__name__}"], source)
         data = dict(loaded or {})
-    for dotted, value in (overrides or {}).items():
+    return config_from_mapping(apply_overrides(data, overrides or {}), source)
+
+
+def apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """`data` (a nested mapping, changed in place) with dotted-key values set: {"a.b": 1}."""
+    for dotted, value in overrides.items():
         node = data
         *parents, leaf = dotted.split(".")
         for part in parents:
@@ -453,7 +458,26 @@ def load_config(path: str | Path | None = None, overrides: Mapping[str, Any] | N
                 node[part] = child
             node = child
         node[leaf] = value
-    return config_from_mapping(data, source)
+    return data
+
+
+def overrides_yaml(overrides: Mapping[str, Any]) -> str:
+    """A config file's text holding just these dotted-key overrides (for a child `sea` process)."""
+    return yaml.safe_dump(apply_overrides({}, overrides))
+
+
+#: The daemon with its in-process simulator on a loaded, shared machine (the tests, the soak,
+#: the fault campaign): soft real-time, and timing limits that a stall of tens of ms (measured
+#: on this project's machines) does not trip. Never for a real actuator.
+SHARED_MACHINE_OVERRIDES: dict[str, Any] = {
+    "loop.rate_hz": 500,
+    "limits.sample_age_max": 0.2,
+    "limits.stuck_counter_cycles": 100,
+    "limits.overrun_consecutive_max": 1000,
+    "drive.watchdog_ms": 250,
+    "loop.realtime.sched_fifo_priority": 0,
+    "loop.realtime.mlockall": False,
+}
 
 
 def schema_rows(cls: type[Any] = Config, prefix: str = "") -> list[tuple[str, str, str, str, str]]:

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from sea_daemon.config import Config, load_config
+from sea_daemon.config import SHARED_MACHINE_OVERRIDES, Config, load_config
 from sea_daemon.profiles import Profile, Segment
 from sea_daemon.service.lockstep import Lockstep, rows_to_columns
 
@@ -24,15 +24,7 @@ BENCH = ROOT / "tests" / "data" / "calibration" / "sim_bench.npz"
 #: The recommender's reference set: sines at these frequencies [Hz] x amplitudes [N m].
 REF_CASES = [(f, a) for f in (0.2, 0.5, 1.0) for a in (2.0, 4.0, 6.0)]
 #: Soft real-time settings for a daemon in a shared test machine (as tests/service/test_api.py).
-SOFT_RT = {
-    "loop.rate_hz": 500,
-    "limits.sample_age_max": 0.2,
-    "limits.stuck_counter_cycles": 100,
-    "limits.overrun_consecutive_max": 1000,
-    "drive.watchdog_ms": 250,
-    "loop.realtime.sched_fifo_priority": 0,
-    "loop.realtime.mlockall": False,
-}
+SOFT_RT = dict(SHARED_MACHINE_OVERRIDES)
 
 Columns = dict[str, np.ndarray[Any, Any]]
 

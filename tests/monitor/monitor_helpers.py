@@ -16,7 +16,7 @@ from typing import Any
 
 import yaml
 
-from sea_daemon.config import load_config
+from sea_daemon.config import SHARED_MACHINE_OVERRIDES, load_config
 from sea_daemon.monitor.state import TELEMETRY_FIELDS, MonitorState
 from sea_daemon.runtime.loop import LoopStats
 from sea_daemon.service import wire
@@ -27,16 +27,7 @@ from sea_daemon.service.telemetry import FIELDS
 ROOT = Path(__file__).resolve().parents[2]
 
 #: The overrides the daemon tests use on a loaded shared machine (see tests/service/test_api.py).
-LENIENT = {
-    "loop.rate_hz": 500,
-    "control.estimator": "dfm",
-    "limits.sample_age_max": 0.2,
-    "limits.stuck_counter_cycles": 100,
-    "limits.overrun_consecutive_max": 1000,
-    "drive.watchdog_ms": 250,
-    "loop.realtime.sched_fifo_priority": 0,
-    "loop.realtime.mlockall": False,
-}
+LENIENT = {**SHARED_MACHINE_OVERRIDES, "control.estimator": "dfm"}
 
 
 def over_the_wire(result: Any) -> Any:

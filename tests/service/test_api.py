@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from sea_daemon.client import Client, DaemonNotRunning
-from sea_daemon.config import load_config, load_yaml
+from sea_daemon.config import SHARED_MACHINE_OVERRIDES, load_config, load_yaml
 from sea_daemon.errors import ApiError, ConfigError
 from sea_daemon.report import analyse, load_run
 from sea_daemon.service.api import TELEMETRY_BACKLOG_MAX, ApiServer
@@ -31,16 +31,7 @@ from sea_daemon.service.telemetry import FIELDS
 
 PROFILES = Path(__file__).resolve().parents[2] / "config" / "profiles"
 TOKEN = "test-token-0123456789abcdef"
-SOFT_RT = {
-    "loop.rate_hz": 500,
-    "control.estimator": "dfm",
-    "limits.sample_age_max": 0.2,
-    "limits.stuck_counter_cycles": 100,
-    "limits.overrun_consecutive_max": 1000,
-    "drive.watchdog_ms": 250,
-    "loop.realtime.sched_fifo_priority": 0,
-    "loop.realtime.mlockall": False,
-}
+SOFT_RT = {**SHARED_MACHINE_OVERRIDES, "control.estimator": "dfm"}
 
 
 def _free_port() -> int:
