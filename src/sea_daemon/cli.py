@@ -139,6 +139,16 @@ def _simple(op: str) -> Any:
     return run
 
 
+def cmd_enable(args: argparse.Namespace) -> int:
+    """Enable the actuator and, unless --wait 0, return only once it is active (or say why not)."""
+    with _client(args) as c:
+        result = c.enable(wait=args.wait)
+    if args.wait > 0:
+        result = "active"
+    _print(args, {"result": result}, str(result))
+    return 0
+
+
 def cmd_torque(args: argparse.Namespace) -> int:
     """Hold a torque reference for a time, then zero."""
     with _client(args) as c:
@@ -359,13 +369,17 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add("status", cmd_status, "show the daemon's status")
     client_args(sp)
     for name, op, help_ in (
-        ("enable", "enable", "enable the actuator (drive enable handshake)"),
         ("disable", "disable", "zero torque and disable the drive"),
         ("estop", "estop", "emergency stop: latch a trip, disable, ESTOP on the bus"),
         ("clear", "clear", "clear a latched trip once its condition is gone"),
         ("stop", "stop_profile", "stop the running profile"),
     ):
         client_args(add(name, _simple(op), help_))
+    sp = add("enable", cmd_enable, "enable the actuator (drive enable handshake) and wait until active")
+    sp.add_argument(
+        "--wait", type=float, default=2.0, help="seconds to wait for the handshake (0: do not wait)"
+    )
+    client_args(sp)
     sp = add("torque", cmd_torque, "hold a torque reference [N m] for --hold seconds, then zero")
     sp.add_argument("value", type=float, help="output torque [N m]")
     sp.add_argument("--hold", type=float, default=1.0, help="hold time [s] (default 1)")

@@ -29,6 +29,7 @@ import math
 import os
 import pickle
 import re
+import shutil
 import struct
 import subprocess
 import sys
@@ -54,6 +55,8 @@ DRAIN_PERIOD_S = 0.02
 CAN_FRAMES_PER_ROW = 8
 #: The writer process reports its counts this often [s].
 PROGRESS_PERIOD_S = 0.25
+#: The writer process runs this much nicer than the daemon (nice(1)), below the loop and the API.
+WRITER_NICENESS = 10
 _LEN = struct.Struct("<I")
 
 
@@ -317,6 +320,11 @@ class Recorder:
         env = dict(os.environ)
         src = str(Path(sea_daemon.__file__).resolve().parents[1])  # the writer imports this package
         env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        nice = shutil.which("nice")
+        if nice is not None:
+            # the writer (its interpreter start-up included) must never take a CPU from the loop:
+            # with 2 CPUs its start competed with the loop and the simulator at a profile's start
+            cmd = [nice, "-n", str(WRITER_NICENESS), *cmd]
         self._proc = subprocess.Popen(
             cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, close_fds=True, env=env
         )
