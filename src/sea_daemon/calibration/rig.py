@@ -17,6 +17,7 @@ the `stop` event (Ctrl-C), and raises `CalibrationAbort` with the reason.
 
 from __future__ import annotations
 
+import abc
 import contextlib
 import math
 import socket
@@ -56,7 +57,7 @@ class CalibrationAbort(CalibrationError):
         super().__init__(f"calibration aborted: {reason}")
 
 
-class Rig:
+class Rig(abc.ABC):
     """The engine-driving part both rigs share; subclasses supply time and request delivery."""
 
     engine: Engine
@@ -71,18 +72,23 @@ class Rig:
 
     # -- provided by subclasses -----------------------------------------------------------------
 
+    @abc.abstractmethod
     def _now(self) -> float:
-        raise NotImplementedError
+        """The rig's clock [s]: simulated time in lockstep, the monotonic clock on a bus."""
 
+    @abc.abstractmethod
     def _advance(self, seconds: float) -> None:
-        raise NotImplementedError
+        """Let `seconds` of control cycles run."""
 
+    @abc.abstractmethod
     def _call(self, action: Callable[[float], Any]) -> Any:
-        raise NotImplementedError
+        """Run `action(now)` in the engine's cycle and return its result."""
 
+    @abc.abstractmethod
     def _configure(self) -> None:
-        raise NotImplementedError
+        """Bring the boards to INACTIVE (versions checked)."""
 
+    @abc.abstractmethod
     def close(self) -> None:
         """Release the bus (and simulator or daemon)."""
 
