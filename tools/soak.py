@@ -3,17 +3,23 @@
     .venv/bin/python tools/soak.py --seconds 60            # CI
     .venv/bin/python tools/soak.py --seconds 600 --json runs/soak.json    # the benchmark's 10 min
 
-The daemon runs as its own process with the real-time simulator in it (one process, the
-simulator's thread shares the GIL with the loop, as in `sea daemon --sim`); this tool is a
-client on its socket. One recording spans the whole soak while step, ramp, sine, chirp,
-multisine and PRBS profiles (within the limits, none of them a reason to trip) follow each
-other. Pass when: no trip at all; the recording holds every cycle (the `cycle` column has no
-gap, the recorder counted 0 lost); the daemon's memory (its RSS plus its recorder writer's) is
-flat after the warm-up (the telemetry ring is full by then): growth under --max-growth-mb.
+The daemon runs as its own process, with its real-time simulator in a child process on a
+`sea_pipe` link (as `sea daemon --sim`); this tool is a client on its socket. One recording
+spans the whole soak while step, ramp, sine, chirp, multisine and PRBS profiles (within the
+limits, none of them a reason to trip) follow each other. Pass when: no trip at all; the
+recording holds every cycle (the `cycle` column has no gap, the recorder counted 0 lost); the
+daemon's memory (its RSS plus its children's: the simulator and the recorder's writer) is flat
+after the warm-up (the telemetry ring is full by then): growth under --max-growth-mb.
 
-The limits default to what this project's shared, soft-real-time machines need (samples up to
-200 ms old, a 250 ms drive watchdog, 1000 overruns: stalls of tens of ms happen); `--strict`
-keeps the config's own limits (5 ms, 20 ms, 20), the bar on a real-time machine. The loop's
+The limits default to what this project's shared, soft-real-time VMs need: samples up to 250 ms
+old and a 250 ms drive watchdog (the protocol's ceiling is 255 ms), because these machines
+stall for 7 to 75 ms once or twice a second and for about 200 ms at times (a 205 ms stall
+tripped a 200 ms limit in a CI run). `--strict` keeps the config's own limits (5 ms, 20 ms),
+the bar on a real-time machine. A probe process at SCHED_FIFO 1 (when permitted) sleeps 1 ms at
+a time beside the daemon and records every gap over 20 ms: the machine's stalls, printed with
+the result and matched against any trip, so a failure says whether the host froze; with
+`--retries N` a run whose only failures are trips that each came right after a stall over
+100 ms is run again (CI: `--retries 1`), and any other failure is final. The loop's
 lateness and miss rate are printed either way. The feedback estimator defaults to DFM: TFOB-PD
 at omega_Q 5 Hz oscillates under this machine's jitter (issue 4) and trips on the spring
 deflection limit; `--estimator tfob` shows it. Exit status: 0 pass, 1 fail.
@@ -39,12 +45,39 @@ from sea_daemon.config import overrides_yaml
 
 #: Soft-real-time limits (see the docstring); --strict drops them.
 SOFT_LIMITS: dict[str, Any] = {
-    "limits.sample_age_max": 0.2,
-    "limits.stuck_counter_cycles": 200,
+    "limits.sample_age_max": 0.25,
+    "limits.stuck_counter_cycles": 250,
     "limits.overrun_consecutive_max": 1000,
     "drive.watchdog_ms": 250,
     "drive.enable_timeout": 2.0,
 }
+#: The stall probe: sleeps 1 ms at a time; at SIGTERM (or after `seconds`) prints every gap over
+#: `threshold` [s] as JSON.
+STALL_PROBE = """
+import json, os, signal, sys, time
+seconds, threshold = float(sys.argv[1]), float(sys.argv[2])
+stop = []
+signal.signal(signal.SIGTERM, lambda *_: stop.append(1))  # SIGTERM: report and exit
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    policy = "SCHED_FIFO 1"
+except (OSError, AttributeError):
+    policy = "SCHED_OTHER"
+gaps = []
+now = time.monotonic
+t = start = now()
+while not stop and t - start < seconds:
+    time.sleep(0.001)
+    t2 = now()
+    if t2 - t > threshold:
+        gaps.append((t, t2 - t))
+    t = t2
+print(json.dumps({"policy": policy, "gaps": gaps}))
+"""
+STALL_THRESHOLD_S = 0.02
+#: A trip within 1.5 s after a stall at least this long is the host's (--retries) [ms]: above the
+#: 7 to 75 ms these machines stall once or twice a second (MACHINE-NOTES).
+HOST_STALL_MS = 100.0
 #: Profiles run in turn [N m, s]; the set keeps every reference within +-6 N m.
 PROFILES: list[dict[str, Any]] = [
     {"name": "soak-step", "segments": [{"type": "hold", "duration": 0.5},
@@ -126,6 +159,32 @@ def recording_check(csv: Path) -> dict[str, Any]:
     }
 
 
+def host_stalls(probe: subprocess.Popen[str], trip_times: list[float]) -> dict[str, Any]:
+    """Stop the probe and summarize the machine's stalls; for each trip, the largest stall in the
+    second before it was noticed (the client polls twice a second)."""
+    probe.terminate()
+    try:
+        out, _ = probe.communicate(timeout=10.0)
+    except subprocess.TimeoutExpired:
+        probe.kill()
+        out, _ = probe.communicate()
+    try:
+        data = json.loads(out.strip().splitlines()[-1])
+    except (ValueError, IndexError):  # terminated before it printed: no data, say so
+        return {"measured": False}
+    gaps = [(float(t), float(g)) for t, g in data["gaps"]]
+    near = [max((g for t, g in gaps if tt - 1.5 <= t <= tt), default=0.0) for tt in trip_times]
+    return {
+        "measured": True,
+        "policy": data["policy"],
+        "threshold_ms": STALL_THRESHOLD_S * 1e3,
+        "count": len(gaps),
+        "max_ms": max((g for _, g in gaps), default=0.0) * 1e3,
+        "over_100ms": sum(1 for _, g in gaps if g > 0.1),
+        "before_trips_ms": [g * 1e3 for g in near],
+    }
+
+
 def _favoured() -> None:
     """In the daemon's child before exec: nice -10 (root only), a stand-in for the SCHED_FIFO it
     would get on its own machine (left off: these CPUs are shared)."""
@@ -173,6 +232,12 @@ def soak(args: argparse.Namespace) -> dict[str, Any]:
     }
     memory: list[tuple[float, int]] = []
     profiles_run: list[str] = []
+    trip_times: list[float] = []
+    probe = subprocess.Popen(
+        [sys.executable, "-c", STALL_PROBE, str(args.seconds + 90.0), str(STALL_THRESHOLD_S)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.monotonic() + 60
         while not Path(sock).exists():
@@ -203,6 +268,7 @@ def soak(args: argparse.Namespace) -> dict[str, Any]:
                     trips.append(
                         f"{st['trip'] or st['lifecycle']} before {spec['name']}: {st['trip_detail'] or exc}"
                     )
+                    trip_times.append(time.monotonic())
                     break
                 profiles_run.append(spec["name"])
                 while True:
@@ -211,6 +277,7 @@ def soak(args: argparse.Namespace) -> dict[str, Any]:
                     st = c.status()
                     if st["trip"]:
                         trips.append(f"{st['trip']} during {spec['name']}: {st['trip_detail']}")
+                        trip_times.append(time.monotonic())
                         break
                     if done["done"] or st["profile"] is None:
                         break
@@ -240,6 +307,7 @@ def soak(args: argparse.Namespace) -> dict[str, Any]:
                 daemon.kill()
         log.close()
         report["daemon_exit"] = daemon.returncode
+        report["host_stalls"] = host_stalls(probe, trip_times)
         if not args.keep:
             import shutil
 
@@ -280,19 +348,57 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--no-nice", dest="nice", action="store_false", help="do not raise the daemon's CFS weight (nice -10)"
     )
+    ap.add_argument(
+        "--retries",
+        type=int,
+        default=0,
+        help="run again (at most this often) when every trip came right after a host stall over "
+        "100 ms; any other failure is final (CI: 1)",
+    )
     ap.add_argument("--json", help="write the report here")
     ap.add_argument("--keep", action="store_true", help="keep the run folder (recording, daemon log)")
     args = ap.parse_args(argv)
-    report = soak(args)
+    attempts: list[dict[str, Any]] = []
+    for attempt in range(args.retries + 1):
+        report = soak(args)
+        report["attempt"] = attempt + 1
+        attempts.append(report)
+        print_report(report, args.rate)
+        if report["passed"] or not host_caused(report):
+            break
+        print(
+            f"  attempt {attempt + 1}: every trip came with a host stall over {HOST_STALL_MS:.0f} ms; again"
+        )
+    final = attempts[-1]
+    final["attempts"] = [
+        {k: a.get(k) for k in ("attempt", "passed", "trips", "checks", "host_stalls")} for a in attempts
+    ]
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(report, indent=2, default=str))
+        Path(args.json).write_text(json.dumps(final, indent=2, default=str))
+    return 0 if final["passed"] else 1
+
+
+def host_caused(report: dict[str, Any]) -> bool:
+    """True when the run failed only by trips (and the memory check they cut short) and every
+    trip came within 1.5 s after a stall of the whole machine over HOST_STALL_MS (the probe)."""
+    failed = {k for k, ok in report.get("checks", {}).items() if not ok}
+    stalls = report.get("host_stalls", {}).get("before_trips_ms", [])
+    trips = report.get("trips", [])
+    return (
+        bool(trips)
+        and failed <= {"no_trip", "memory_flat"}
+        and len(stalls) == len(trips)
+        and all(ms >= HOST_STALL_MS for ms in stalls)
+    )
+
+
+def print_report(report: dict[str, Any], rate: float) -> None:
+    """The summary lines of one soak run."""
     rec, mem, loop = report.get("recording", {}), report.get("memory", {}), report.get("loop", {})
     lat = loop.get("lateness_us", {})
     nan = float("nan")
-    print(
-        f"soak {report.get('elapsed_s', 0):.0f} s at {args.rate:.0f} Hz: {report.get('profiles', 0)} profiles"
-    )
+    print(f"soak {report.get('elapsed_s', 0):.0f} s at {rate:.0f} Hz: {report.get('profiles', 0)} profiles")
     print(f"  trips: {report.get('trips') or 'none'}")
     print(
         f"  recording: {rec.get('rows')} rows, {rec.get('gaps')} gaps, "
@@ -308,8 +414,18 @@ def main(argv: list[str] | None = None) -> int:
         f"max {lat.get('max', nan):.0f} us, miss rate {loop.get('miss_rate', nan):.2%}, "
         f"overruns {loop.get('overruns')}"
     )
+    hs = report.get("host_stalls", {})
+    if hs.get("measured"):
+        print(
+            f"  host stalls over {hs['threshold_ms']:.0f} ms (probe at {hs['policy']}): {hs['count']}, "
+            f"max {hs['max_ms']:.0f} ms, {hs['over_100ms']} over 100 ms"
+            + (
+                f"; largest stall before each trip: {hs['before_trips_ms']} ms"
+                if hs["before_trips_ms"]
+                else ""
+            )
+        )
     print(f"  checks: {report['checks']} -> {'PASS' if report['passed'] else 'FAIL'}")
-    return 0 if report["passed"] else 1
 
 
 if __name__ == "__main__":

@@ -23,6 +23,7 @@ import can
 from can.typechecking import CanFilter
 
 from sea_daemon.errors import BusError
+from sea_daemon.pipebus import PipeBus
 
 log = logging.getLogger(__name__)
 
@@ -87,11 +88,13 @@ class CanBus:
         self.last_error_frame = ""
         self.raw: can.BusABC
         self._sock: socket.socket | None = None  # SocketCAN fast path
+        self._pipe: PipeBus | None = None  # sea_pipe fast path (no can.Message on send)
         if raw is not None:  # an already-open python-can bus (e.g. the lockstep loopback bus)
             self.raw = raw
+            self._pipe = raw if isinstance(raw, PipeBus) else None
             return
         kwargs: dict[str, Any] = {"ignore_config": True, "receive_own_messages": False}
-        if bitrate and interface not in ("virtual", "socketcan", "udp_multicast"):
+        if bitrate and interface not in ("virtual", "socketcan", "udp_multicast", "sea_pipe"):
             kwargs["bitrate"] = bitrate
         if receive_ids is not None and interface == "socketcan":
             kwargs["can_filters"] = exact_filters(receive_ids)
@@ -102,6 +105,8 @@ class CanBus:
         sock = getattr(self.raw, "socket", None)
         if interface == "socketcan" and isinstance(sock, socket.socket):
             self._sock = sock
+        if isinstance(self.raw, PipeBus):
+            self._pipe = self.raw
 
     def _raise_receive_buffer(self, size: int) -> None:
         sock = getattr(self.raw, "socket", None)
@@ -155,25 +160,56 @@ class CanBus:
                 raise BusError(f"send 0x{frame_id:03X} on {self.channel}: {exc}") from exc
             self.sent += 1
             return
+        pipe = self._pipe
+        if pipe is not None:
+            try:
+                pipe.send_frame(frame_id, data)  # a frame with no peer is dropped and counted
+            except can.CanError as exc:
+                raise BusError(f"send 0x{frame_id:03X} on {self.channel}: {exc}") from exc
+            self.sent += 1
+            return
         msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
-        with error_check(f"send 0x{frame_id:03X} on {self.channel}"):
+        try:  # not `error_check`: a context manager and its message cost 2 us per frame here
             self.raw.send(msg, timeout=0.0005)
+        except (can.CanError, OSError, ValueError) as exc:
+            raise BusError(f"send 0x{frame_id:03X} on {self.channel}: {exc}") from exc
         self.sent += 1
+
+    def send_many(self, frames: list[tuple[int, bytes]]) -> None:
+        """Send standard data frames in order; on `sea_pipe` as one datagram (one system call and
+        one wake-up of the peer instead of one per frame). The first failure raises BusError."""
+        pipe = self._pipe
+        if pipe is None:
+            for fid, data in frames:
+                self.send(fid, data)
+            return
+        try:
+            pipe.send_frames(frames)
+        except can.CanError as exc:
+            raise BusError(f"send on {self.channel}: {exc}") from exc
+        self.sent += len(frames)
 
     def drain(self, max_frames: int = 256) -> list[can.Message]:
         """Every frame already received (at most `max_frames`), without blocking."""
         if self._sock is not None:
             return self._drain_socket(self._sock, max_frames)
         out: list[can.Message] = []
-        recv = self.raw.recv
-        with error_check(f"receive on {self.channel}"):
-            for _ in range(max_frames):
-                msg = recv(0.0)
-                if msg is None:
-                    break
-                if msg.is_error_frame:
-                    self._on_error_frame(msg)
-                out.append(msg)
+        try:
+            if self._pipe is not None:
+                out = self._pipe.drain_nowait(max_frames)
+            else:
+                recv = self.raw.recv
+                for _ in range(max_frames):
+                    msg = recv(0.0)
+                    if msg is None:
+                        break
+                    out.append(msg)
+        except (can.CanError, OSError, ValueError) as exc:
+            self.received += len(out)
+            raise BusError(f"receive on {self.channel}: {exc}") from exc
+        for msg in out:
+            if msg.is_error_frame:
+                self._on_error_frame(msg)
         self.received += len(out)
         return out
 

@@ -77,10 +77,12 @@ def cmd_daemon(args: argparse.Namespace) -> int:
     if args.calibration:
         overrides["calibration"] = args.calibration
     cfg = _load_cfg(args, overrides)
-    # --sim: the simulated boards in-process on a loopback bus (see Daemon._loopback)
-    interface = "loopback" if args.sim else (args.interface or cfg.bus.interface)
-    channel = args.channel or (f"sea-sim-{__import__('os').getpid()}" if args.sim else cfg.bus.channel)
-    daemon = Daemon(cfg, interface, channel, sim=args.sim, socket_path=args.socket)
+    # --sim: the simulated boards in a child process on a sea_pipe link (see service.app);
+    # --sim-thread: in a thread of this process on the in-process loopback bus
+    sim = args.sim or args.sim_thread
+    interface = "loopback" if sim else (args.interface or cfg.bus.interface)
+    channel = args.channel or (f"sea-sim-{__import__('os').getpid()}" if sim else cfg.bus.channel)
+    daemon = Daemon(cfg, interface, channel, sim=sim, sim_process=args.sim, socket_path=args.socket)
     daemon.force_calibration = args.force_calibration
     return run_daemon(daemon, args.duration)
 
@@ -95,7 +97,16 @@ def cmd_sim(args: argparse.Namespace) -> int:
     stop = threading.Event()
     if args.duration:
         threading.Timer(args.duration, stop.set).start()
-    code: int = serve(args.interface, args.channel, config=cfg, faults_path=args.faults, stop=stop)
+    code: int = serve(
+        args.interface,
+        args.channel,
+        config=cfg,
+        faults_path=args.faults,
+        stop=stop,
+        priority=args.priority,
+        mlockall=args.mlockall,
+        anticipate_s=args.anticipate_us * 1e-6,
+    )
     return code
 
 
@@ -351,7 +362,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add("daemon", cmd_daemon, "run the control daemon")
     sp.add_argument("--interface", help="python-can interface (default from config)")
     sp.add_argument("--channel", help="CAN channel, e.g. can0 or vcan0")
-    sp.add_argument("--sim", action="store_true", help="built-in simulated SEA in this process")
+    sp.add_argument(
+        "--sim", action="store_true", help="built-in simulated SEA (a child process on a sea_pipe link)"
+    )
+    sp.add_argument(
+        "--sim-thread", action="store_true", help="built-in simulated SEA in a thread of this process"
+    )
     sp.add_argument("--rate", type=float, help="loop rate [Hz] (overrides the config)")
     sp.add_argument("--socket", help="API socket path")
     sp.add_argument("--duration", type=float, help="stop after this many seconds")
@@ -365,6 +381,14 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--channel", default="vcan0", help="CAN channel")
     sp.add_argument("--faults", help="fault plan (YAML list of timed fault events)")
     sp.add_argument("--duration", type=float, help="stop after this many seconds")
+    sp.add_argument("--priority", type=int, default=0, help="SCHED_FIFO priority of the boards (0: normal)")
+    sp.add_argument("--mlockall", action="store_true", help="lock the simulator's memory")
+    sp.add_argument(
+        "--anticipate-us",
+        type=float,
+        default=0.0,
+        help="be awake this long before the host's next frame is due, polling (0: sleep until it comes)",
+    )
 
     sp = add("status", cmd_status, "show the daemon's status")
     client_args(sp)

@@ -113,6 +113,9 @@ class LoopConfig:
     telemetry_ring: int = spec(
         65_536, "cycles kept for subscribers and the recorder", "cycles", lo=1024, hi=2**22
     )
+    read_ahead: bool = spec(
+        True, "drain and decode the bus as the spin phase starts, before each deadline (runtime/loop.py)"
+    )
 
 
 @dataclass(frozen=True, slots=True)

@@ -42,7 +42,7 @@ def test_loop_figures_are_consistent(results: dict[str, Any]) -> None:
         assert 0 <= lat["bare_missed"] <= lat["bare_due"] and lat["bare_due"] > 0
     work = results["loop_work_1khz"]
     assert 0 < work["p50_us"] <= work["p99_us"] <= work["max_us"]
-    assert "thread" in work["sim"]  # says where the simulator runs
+    assert "child process" in work["sim"]  # says where the simulator runs
     mr = results["max_rate"]
     searched = (0.0, *MODES["tiny"].search_rates)
     assert mr["hz"] in searched and mr["bare_hz"] in searched

@@ -197,6 +197,8 @@ def test_sim_never_imports_the_host_side() -> None:
         "sea_daemon.config",
         "sea_daemon.errors",
         "sea_daemon.runtime.clock",
+        "sea_daemon.runtime.rt",  # a process's real-time set-up (`sea sim --priority`), no host logic
+        "sea_daemon.canframe",  # the can.Message factory both sides build frames with
         "sea_daemon.sim",
     )
     for path in (REPO / "src" / "sea_daemon" / "sim").glob("*.py"):

@@ -68,3 +68,46 @@ def test_too_few_samples_after_the_warm_up_cannot_pass() -> None:
 
 def test_rss_of_this_process_is_measured() -> None:
     assert soak.rss_bytes(os.getpid()) > 10_000_000
+
+
+def test_the_stall_probe_sees_a_stopped_machine_and_matches_it_to_a_trip() -> None:
+    """SIGSTOP/SIGCONT of the probe stands in for the VM freezing: its gap is reported, and a
+    trip noticed right after is matched to it."""
+    import signal
+    import subprocess
+    import time
+
+    probe = subprocess.Popen(
+        [sys.executable, "-c", soak.STALL_PROBE, "30", str(soak.STALL_THRESHOLD_S)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(1.0)  # interpreter start-up, then sleeping 1 ms at a time
+    probe.send_signal(signal.SIGSTOP)
+    time.sleep(0.3)
+    probe.send_signal(signal.SIGCONT)
+    time.sleep(0.2)
+    trip_at = time.monotonic()
+    report = soak.host_stalls(probe, [trip_at, trip_at + 100.0])
+    assert report["measured"]
+    assert report["max_ms"] >= 250.0 and report["over_100ms"] >= 1
+    assert report["before_trips_ms"][0] >= 250.0  # the trip right after the stall
+    assert report["before_trips_ms"][1] == 0.0  # a trip with no stall before it
+
+
+def _failed_run(trips: list[str], stalls: list[float], **checks: bool) -> dict[str, object]:
+    ok = {"no_trip": not trips, "no_record_lost": True, "memory_flat": not trips, "clean_exit": True}
+    ok.update(checks)
+    return {"trips": trips, "checks": ok, "host_stalls": {"measured": True, "before_trips_ms": stalls}}
+
+
+def test_a_retry_needs_every_trip_to_follow_a_host_stall() -> None:
+    assert soak.host_caused(_failed_run(["SAMPLE_STALE during x"], [374.0]))
+    assert not soak.host_caused(_failed_run(["SAMPLE_STALE during x"], [53.0]))  # a normal hiccup
+    assert not soak.host_caused(_failed_run(["A", "B"], [300.0, 0.0]))  # one trip on its own
+    assert not soak.host_caused(_failed_run([], []))  # nothing tripped: nothing to excuse
+
+
+def test_lost_records_or_a_bad_exit_are_never_retried() -> None:
+    assert not soak.host_caused(_failed_run(["A"], [400.0], no_record_lost=False))
+    assert not soak.host_caused(_failed_run(["A"], [400.0], clean_exit=False))

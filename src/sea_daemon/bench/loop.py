@@ -3,10 +3,11 @@ rate, the API's effect on the loop (GIL) and the API's own round trips.
 
 "Daemon" is the real thing as `sea daemon --sim` runs it: `service.app.Daemon` with its
 `Engine` cycle (drain, decode, law + safety, encode, send) in `runtime.loop.FixedRateLoop` on
-the real-time thread (SCHED_FIFO, mlockall, timer slack, gc frozen, sleep-then-spin), over a
-python-can `virtual` bus, with the simulated SEA on the other side of that bus in a thread of
-the SAME process (`sim.runner.run_realtime`): the simulator shares the GIL with the loop, so its
-work can delay the loop. "Bare" is the same `FixedRateLoop` with the same real-time set-up and
+the real-time thread (SCHED_FIFO, mlockall, timer slack, gc frozen, sleep-then-spin), with the
+simulated SEA in a child process (`sea sim` at SCHED_FIFO one below the loop) on the other end
+of a `sea_pipe` link (AF_UNIX datagrams): the simulator has its own GIL, so none of its work
+lands in the loop's cycle; what it costs the loop is the link's system calls. "Bare" is the same
+`FixedRateLoop` with the same real-time set-up and
 wake-up, an empty cycle and no other thread: what this machine gives any Python loop. Blocks of
 both are interleaved in one run so that load from other processes hits both alike.
 """
@@ -41,8 +42,8 @@ from sea_daemon.service.app import Daemon
 log = logging.getLogger(__name__)
 
 SIM_PLACEMENT = (
-    "simulated SEA in a thread of the daemon's process (sim.runner.run_realtime on the in-process "
-    "loopback bus, SCHED_FIFO one below the loop when permitted): it shares the GIL with the loop"
+    "simulated SEA in a child process of the daemon (`sea sim` at SCHED_FIFO one below the loop) on "
+    "a sea_pipe link (AF_UNIX datagrams), as `sea daemon --sim` runs it: it does not share the GIL"
 )
 _names = itertools.count()
 #: Fraction of missed cycles under which a rate counts as sustained.
@@ -164,13 +165,15 @@ def ensure_active(daemon: Daemon, torque: float = 1.0) -> bool:
 
 @contextmanager
 def running_daemon(cfg: Config, rate: float, workdir: Path, torque: float = 1.0) -> Iterator[Daemon]:
-    """A started `Daemon(sim=True)` at `rate`, actuator enabled and holding `torque` [N m]."""
+    """A started `Daemon(sim=True, sim_process=True)` at `rate` (as `sea daemon --sim`), actuator
+    enabled and holding `torque` [N m]."""
     n = next(_names)
     daemon = Daemon(
         cfg,
-        "loopback",  # as `sea daemon --sim` runs it
+        "sea_pipe",
         f"sea-bench-{os.getpid()}-{n}",
         sim=True,
+        sim_process=True,
         socket_path=str(workdir / f"bench-{n}.sock"),
         rate_hz=rate,
     )
@@ -451,3 +454,129 @@ def gil_and_api(
         "source": "sea_daemon.bench.loop (in-process daemon, actuator enabled)",
     }
     return gil, result
+
+
+# -- where a cycle's work goes ------------------------------------------------------------------
+
+#: Engine.cycle's phases, each timed by a wrapper: (label, which object, attribute).
+PHASES: tuple[tuple[str, str, str], ...] = (
+    ("drain (bus read)", "bus", "drain"),
+    ("ingest (decode, dispatch)", "actuator", "ingest"),
+    ("lifecycle step", "actuator", "step"),
+    ("client requests", "engine", "_serve_requests"),
+    ("reference", "engine", "_reference"),
+    ("control law (TFOB, PD, Kalman)", "module", "law_step"),
+    ("safety supervisor", "module", "safety_step"),
+    ("outgoing (encode)", "actuator", "outgoing"),
+    ("send", "bus", "send_many"),
+    ("CAN ring (recorder)", "engine", "on_frames"),
+)
+
+
+def _timed(fn: Any, sink: list[float], gate: list[bool] | None = None) -> Any:
+    """`fn` with its call times appended to `sink` [s]; with `gate`, only while gate[0] is true
+    (a phase inside the cycle, not the same call made by the read-ahead)."""
+    clock = time.perf_counter
+
+    def timed(*args: Any, **kwargs: Any) -> Any:
+        t0 = clock()
+        out = fn(*args, **kwargs)
+        if gate is None or gate[0]:
+            sink.append(clock() - t0)
+        return out
+
+    return timed
+
+
+def wrapper_overhead_us() -> float:
+    """What one timing wrapper adds to a call [us] (median of a hot loop): subtract per phase."""
+    sink: list[float] = []
+
+    def bare() -> None:
+        return None
+
+    noop = _timed(bare, sink)
+    n = 20_000
+    t0 = time.perf_counter()
+    for _ in range(n):
+        noop()
+    t1 = time.perf_counter()
+    for _ in range(n):
+        bare()
+    t2 = time.perf_counter()
+    return max(0.0, ((t1 - t0) - (t2 - t1)) / n * 1e6)
+
+
+def phase_breakdown(cfg: Config, workdir: Path, seconds: float) -> dict[str, Any]:
+    """Where the work of a 1 kHz cycle goes: a daemon as `sea daemon --sim` runs it, with each
+    phase of `Engine.cycle` wrapped in a perf_counter pair (the wrappers' own cost, measured, is
+    reported beside). "rest" is the cycle minus its phases: building the law's and the
+    supervisor's inputs, the telemetry record, bookkeeping. The read-ahead (the bus drained and
+    decoded before the deadline, `loop.read_ahead`) is outside the cycle and reported apart."""
+    from sea_daemon.service import engine as engine_module
+
+    sinks: dict[str, list[float]] = {label: [] for label, _, _ in PHASES}
+    total: list[float] = []
+    in_cycle = [False]  # the drain and ingest of the read-ahead are not the cycle's phases
+    saved = {name: getattr(engine_module, name) for _, owner, name in PHASES if owner == "module"}
+    for label, owner, name in PHASES:
+        if owner == "module":
+            setattr(engine_module, name, _timed(saved[name], sinks[label]))
+    try:
+        with running_daemon(cfg, 1000.0, workdir) as daemon:
+            engine = daemon.engine
+            assert engine is not None
+            owners = {"bus": engine.bus, "actuator": engine.actuator, "engine": engine}
+            for label, owner, name in PHASES:
+                if owner != "module":
+                    wrapped = _timed(getattr(owners[owner], name), sinks[label], in_cycle)
+                    setattr(owners[owner], name, wrapped)
+            cycle = _timed(engine.cycle, total)
+
+            def gated_cycle(now: float, period: float) -> None:
+                in_cycle[0] = True
+                try:
+                    cycle(now, period)
+                finally:
+                    in_cycle[0] = False
+
+            engine.cycle = gated_cycle  # type: ignore[method-assign]
+            stats = engine.loop_stats
+            assert stats is not None
+            time.sleep(0.3)
+            ensure_active(daemon)
+            for sink in (*sinks.values(), total):
+                sink.clear()
+            mark = _mark(stats)
+            time.sleep(seconds)
+            counts = {label: len(s) for label, s in sinks.items()}
+            cycles = len(total)
+            data = {label: np.array(s[:], dtype=float) for label, s in sinks.items()}
+            cyc = np.array(total[:cycles], dtype=float)
+            n = min(stats.cycles - mark.cycles, stats.size)
+            idx = np.arange(stats.index - n, stats.index) % stats.size
+            ahead = np.frombuffer(stats.read_ahead, dtype=np.float64)[idx].copy()
+    finally:
+        for name, fn in saved.items():
+            setattr(engine_module, name, fn)
+    per_cycle = {label: float(np.sum(v)) / max(1, cycles) * 1e6 for label, v in data.items()}
+    phases = {
+        label: {
+            "p50_us": float(np.median(v)) * 1e6 if v.size else math.nan,
+            "per_cycle_mean_us": per_cycle[label],
+            "calls_per_cycle": counts[label] / max(1, cycles),
+        }
+        for label, v in data.items()
+    }
+    cycle_mean = float(np.mean(cyc)) * 1e6 if cyc.size else math.nan
+    return {
+        "cycles": cycles,
+        "cycle_p50_us": float(np.median(cyc)) * 1e6 if cyc.size else math.nan,
+        "cycle_mean_us": cycle_mean,
+        "phases": phases,
+        "rest_mean_us": cycle_mean - sum(per_cycle.values()),
+        "read_ahead_p50_us": float(np.median(ahead)) * 1e6 if ahead.size else math.nan,
+        "read_ahead_mean_us": float(np.mean(ahead)) * 1e6 if ahead.size else math.nan,
+        "wrapper_overhead_us": wrapper_overhead_us(),
+        "sim": SIM_PLACEMENT,
+    }

@@ -323,6 +323,24 @@ def _loop_tables(r: dict[str, Any]) -> list[str]:
                 f"{x['bare_due']}) | {x.get('bare_overruns', '-')} | {_f(x['bare_p50_us'])} / "
                 f"{_f(x['bare_p99_us'])} / {_f(x.get('bare_p999_us'))} / {_f(x['bare_max_us'], 0)} | - |"
             )
+    bd = (r.get("loop_work_1khz") or {}).get("breakdown")
+    if bd:
+        out += [
+            "",
+            f"## Where a 1 kHz cycle's work goes ({bd['cycles']} cycles, each phase timed; one timing "
+            f"wrapper costs {bd['wrapper_overhead_us']:.2f} us, included)",
+            "",
+            "| phase | p50 per call [us] | mean per cycle [us] |",
+            "|---|---|---|",
+        ]
+        for label, x in bd["phases"].items():
+            out.append(f"| {label} | {_f(x['p50_us'])} | {_f(x['per_cycle_mean_us'])} |")
+        out.append(f"| rest (inputs, telemetry record, bookkeeping) | - | {_f(bd['rest_mean_us'])} |")
+        out.append(f"| **whole cycle** | {_f(bd['cycle_p50_us'])} | {_f(bd['cycle_mean_us'])} |")
+        out.append(
+            f"| read-ahead before the deadline (drain + ingest, not in the work figure) | "
+            f"{_f(bd.get('read_ahead_p50_us'))} | {_f(bd.get('read_ahead_mean_us'))} |"
+        )
     mr = r.get("max_rate")
     if mr:
         cells = ", ".join(
@@ -435,6 +453,7 @@ def run_suite(
                 results["loop_lateness"] = lateness
                 results["loop_work_1khz"] = work
                 results["max_rate"] = loop.max_rate(mode, cfg, workdir, blocks)
+                work["breakdown"] = loop.phase_breakdown(cfg, workdir, min(mode.block_s, 5.0))
             elif part == "api":
                 assert load is not None
                 gil, own_api = loop.gil_and_api(mode, cfg, workdir, load)

@@ -4,6 +4,12 @@ Like ros2_control's controller manager: each cycle calls `cycle(now, period)` (r
 write, owned by the caller), then sleeps to the next absolute deadline. A cycle that ends past
 one or more deadlines counts an overrun and skips the missed cycles rather than bursting to
 catch up. `LoopStats` keeps lateness and work time of recent cycles for distributions.
+
+Read-ahead: given a `read_ahead(now)` callable, the loop calls it once as the spin phase starts
+(`spin_s` before the deadline), so what has arrived on the bus by then is read and decoded in
+time the loop would otherwise spend spinning; the cycle at the deadline reads only what came
+after. Its time is kept apart (`LoopStats.read_ahead`): lateness still counts from the deadline
+and work from the cycle's start, so a read-ahead that runs late shows as lateness.
 """
 
 from __future__ import annotations
@@ -43,10 +49,12 @@ class LoopStats:
         "cycles",
         "index",
         "last_lateness",
+        "last_read_ahead",
         "last_work",
         "lateness",
         "missed",
         "overruns",
+        "read_ahead",
         "size",
         "work",
     )
@@ -55,6 +63,7 @@ class LoopStats:
         self.size = size
         self.lateness = array("d", bytes(8 * size))
         self.work = array("d", bytes(8 * size))
+        self.read_ahead = array("d", bytes(8 * size))  # time spent reading before the deadline
         self.index = 0
         self.cycles = 0
         self.overruns = 0
@@ -62,12 +71,15 @@ class LoopStats:
         self.consecutive_overruns = 0
         self.last_lateness = 0.0
         self.last_work = 0.0
+        self.last_read_ahead = 0.0
 
-    def record(self, lateness: float, work: float) -> None:
-        """Store one cycle's wake-up lateness and work time [s]."""
+    def record(self, lateness: float, work: float, read_ahead: float = 0.0) -> None:
+        """Store one cycle's wake-up lateness, work time and read-ahead time [s]."""
         i = self.index
         self.lateness[i] = lateness
         self.work[i] = work
+        self.read_ahead[i] = read_ahead
+        self.last_read_ahead = read_ahead
         self.index = (i + 1) % self.size
         self.cycles += 1
         self.last_lateness = lateness
@@ -97,6 +109,10 @@ class LoopStats:
         """Work-time (read+update+write) distribution of the recent cycles."""
         return self._dist(self._series(self.work))
 
+    def read_ahead_dist(self) -> Distribution:
+        """Read-ahead time (before each deadline) distribution of the recent cycles."""
+        return self._dist(self._series(self.read_ahead))
+
     @property
     def miss_rate(self) -> float:
         """Fraction of deadlines missed (skipped cycles over cycles due)."""
@@ -115,8 +131,11 @@ class FixedRateLoop:
         spin_s: float = 200e-6,
         stats: LoopStats | None = None,
         disable_gc: bool = True,
+        read_ahead: Callable[[float], None] | None = None,
     ) -> None:
         self.cycle = cycle
+        self.read_ahead = read_ahead
+        self._read_ahead_s = 0.0
         self.period = 1.0 / rate_hz
         self.clock = clock
         self.spin_s = spin_s
@@ -137,11 +156,12 @@ class FixedRateLoop:
             deadline = clock.now()
             n = 0
             while not stop.is_set():
+                self._read_ahead_s = 0.0
                 wait(deadline)
                 start = clock.now()
                 cycle(deadline, period)
                 end = clock.now()
-                stats.record(start - deadline, end - start)
+                stats.record(start - deadline, end - start, self._read_ahead_s)
                 n += 1
                 if max_cycles is not None and n >= max_cycles:
                     break
@@ -171,6 +191,10 @@ class FixedRateLoop:
         coarse = remaining - self.spin_s
         if coarse > 0:
             time.sleep(coarse)
+        if self.read_ahead is not None:
+            t0 = clock.now()
+            self.read_ahead(t0)
+            self._read_ahead_s = clock.now() - t0
         now_ns = time.monotonic_ns
         target = int(deadline * 1e9)
         while now_ns() < target:

@@ -743,17 +743,24 @@ class ApiServer:
             threading.Thread(target=close, name="sea-rec-stop", daemon=True).start()
         return req
 
-    _loop_cache: tuple[float, LoopStats, Distribution, Distribution] | None = None
+    _loop_cache: tuple[float, LoopStats, Distribution, Distribution, Distribution] | None = None
 
-    def _loop_dists(self, stats: LoopStats) -> tuple[Distribution, Distribution]:
-        """Lateness and work distributions, recomputed at most every LOOP_STATS_MAX_AGE_S: they
-        cover the last 65536 cycles, sorting them costs ~1 ms, and a dashboard asks at 10 Hz."""
+    def _loop_dists(self, stats: LoopStats) -> tuple[Distribution, Distribution, Distribution]:
+        """Lateness, work and read-ahead distributions, recomputed at most every
+        LOOP_STATS_MAX_AGE_S: they cover the last 65536 cycles, sorting them costs ~1 ms, and a
+        dashboard asks at 10 Hz."""
         now = time.monotonic()
         cached = self._loop_cache
         if cached is None or cached[1] is not stats or now - cached[0] > LOOP_STATS_MAX_AGE_S:
-            cached = (now, stats, _dist_us(stats, stats.lateness), _dist_us(stats, stats.work))
+            cached = (
+                now,
+                stats,
+                _dist_us(stats, stats.lateness),
+                _dist_us(stats, stats.work),
+                _dist_us(stats, stats.read_ahead),
+            )
             self._loop_cache = cached
-        return cached[2], cached[3]
+        return cached[2], cached[3], cached[4]
 
     def status(self) -> dict[str, Any]:
         """A snapshot for `sea status` and the dashboard (read without stopping the loop)."""
@@ -846,7 +853,7 @@ class ApiServer:
             },
         }
         if stats is not None:
-            lat, work = self._loop_dists(stats)
+            lat, work, ahead = self._loop_dists(stats)
             out["loop"] = {
                 "lateness_us": {
                     "p50": lat.p50_us,
@@ -859,6 +866,13 @@ class ApiServer:
                     "p99": work.p99_us,
                     "p999": work.p999_us,
                     "max": work.max_us,
+                },
+                # the bus read and decoded before each deadline (loop.read_ahead), not in work_us
+                "read_ahead_us": {
+                    "p50": ahead.p50_us,
+                    "p99": ahead.p99_us,
+                    "p999": ahead.p999_us,
+                    "max": ahead.max_us,
                 },
                 "overruns": stats.overruns,
                 "missed": stats.missed,

@@ -3,9 +3,15 @@
 Start: config (given) -> bus -> devices (configure: boards answer, versions checked) -> loop ->
 API -> readiness (systemd NOTIFY_SOCKET). Stop, in reverse, always: the API closes, the drive is
 commanded to zero torque and disabled (ESTOP on the bus when the stop is a trip or a signal),
-the loop ends, the bus closes. With `sim=True` the simulated SEA runs in the same process on a
-python-can `virtual` bus, in its own thread (it shares the GIL with the loop: say so in
-benchmarks).
+the loop ends, the bus closes.
+
+With `sim=True` the simulated SEA is started with the daemon, in one of two places:
+- `sim_process=True` (what `sea daemon --sim` does): `sea sim` in a child process, at SCHED_FIFO
+  one below the loop, on a `sea_pipe` link (`sea_daemon.pipebus`). The simulator has its own GIL,
+  so none of its work lands in the loop's cycle; the child dies with the daemon (PDEATHSIG).
+- otherwise: in a thread of this process on the bus named by `interface` (the in-process
+  `loopback` or python-can's `virtual`). It shares the GIL with the loop; tests use it because
+  it starts in milliseconds rather than the child's second of imports.
 """
 
 from __future__ import annotations
@@ -15,6 +21,9 @@ import logging
 import os
 import signal
 import socket
+import subprocess
+import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -23,7 +32,7 @@ from typing import Any
 import can
 
 from sea_daemon.canbus import CanBus
-from sea_daemon.config import Config
+from sea_daemon.config import Config, to_mapping
 from sea_daemon.devices.actuator import Lifecycle
 from sea_daemon.errors import DeviceError, SeaError
 from sea_daemon.protocol.codec import Codec, load_codec
@@ -40,6 +49,12 @@ log = logging.getLogger(__name__)
 #: How long boards may take to answer the version request (asked again every 0.5 s meanwhile).
 CONFIGURE_WAIT_S = 10.0
 LOOP_START_WAIT_S = 60.0
+#: How long the simulator's child process may take to open its end of the link (imports).
+SIM_START_WAIT_S = 30.0
+PR_SET_PDEATHSIG = 1
+#: The simulator process polls from this long before the loop's next frame is due [us]: a
+#: sleeping receiver made each send wake its CPU (20 us of the loop's cycle, sim.runner).
+SIM_ANTICIPATE_US = 150.0
 
 
 def codec_for(cfg: Config) -> Codec:
@@ -77,6 +92,7 @@ class Daemon:
     interface: str
     channel: str
     sim: bool = False
+    sim_process: bool = False
     socket_path: str | None = None
     rate_hz: float | None = None
     calibration_id: str = ""
@@ -92,6 +108,8 @@ class Daemon:
     _sim_thread: threading.Thread | None = None
     _sim_stop: threading.Event = field(default_factory=threading.Event)
     _sim_bus: Any = None
+    _sim_child: subprocess.Popen[bytes] | None = None
+    _sim_dir: tempfile.TemporaryDirectory[str] | None = None
     _loop_error: BaseException | None = None
 
     def start(self) -> None:
@@ -105,7 +123,9 @@ class Daemon:
             force = self.force_calibration
             cfg, cal = apply_calibration(cfg, cfg.calibration, codec.protocol_version, force=force)
             self.cfg, self.calibration_id = cfg, cal.id
-        if self.sim:
+        if self.sim and self.sim_process:
+            self.interface = "sea_pipe"
+        elif self.sim:
             self._start_sim(codec)
         self.bus = CanBus(
             self.interface,
@@ -114,6 +134,8 @@ class Daemon:
             receive_buffer_bytes=cfg.bus.receive_buffer_bytes,
             raw=self._loopback() if self.interface == "loopback" else None,
         )
+        if self.sim and self.sim_process:
+            self._start_sim_process()
         engine = Engine(cfg, codec, self.bus, self.rate_hz)
         self.engine = engine
         engine.telemetry.prefill(len(FIELDS))  # the ring's memory up front: RSS flat from start
@@ -135,7 +157,12 @@ class Daemon:
 
         rt = cfg.loop.realtime
         self.loop = FixedRateLoop(
-            cycle, engine.rate_hz, MonotonicClock(), spin_s=rt.spin_us * 1e-6, stats=stats
+            cycle,
+            engine.rate_hz,
+            MonotonicClock(),
+            spin_s=rt.spin_us * 1e-6,
+            stats=stats,
+            read_ahead=engine.read_ahead if cfg.loop.read_ahead else None,
         )
         self._loop_thread = threading.Thread(target=self._run_loop, name="sea-loop", daemon=True)
         self._loop_thread.start()
@@ -197,6 +224,59 @@ class Daemon:
         self._sim_thread = threading.Thread(target=serve, name="sea-sim", daemon=True)
         self._sim_thread.start()
 
+    def _start_sim_process(self) -> None:
+        """`sea sim` on the other end of this daemon's `sea_pipe` link, in a child process; wait
+        until it has opened its end (its output goes to a log file, quoted if it fails)."""
+        import yaml
+
+        from sea_daemon.pipebus import peer_present
+
+        assert self.bus is not None
+        mapping = to_mapping(self.cfg)
+        mapping["calibration"] = ""  # the plant is the config's `sim` section, not a calibration
+        self._sim_dir = tempfile.TemporaryDirectory(prefix="sea-sim-")
+        cfg_path = os.path.join(self._sim_dir.name, "sim-config.yaml")
+        log_path = os.path.join(self._sim_dir.name, "sim.log")
+        with open(cfg_path, "w", encoding="utf-8") as fh:
+            yaml.safe_dump(mapping, fh, sort_keys=False)
+        priority = max(0, self.cfg.loop.realtime.sched_fifo_priority - 1)
+        cmd = [sys.executable, "-m", "sea_daemon.cli", "sim", "--interface", "sea_pipe"]
+        cmd += ["--channel", self.channel, "--config", cfg_path, "--priority", str(priority)]
+        cmd += ["--mlockall"] if self.cfg.loop.realtime.mlockall else []
+        cmd += ["--anticipate-us", str(SIM_ANTICIPATE_US)]
+        with open(log_path, "wb") as log_file:
+            self._sim_child = subprocess.Popen(
+                cmd,
+                stdin=subprocess.DEVNULL,
+                stdout=log_file,
+                stderr=subprocess.STDOUT,
+                preexec_fn=_die_with_parent,
+            )
+        peer_end = 1 - int(getattr(self.bus.raw, "end", 0))
+        deadline = time.monotonic() + SIM_START_WAIT_S
+        while not peer_present(self.channel, peer_end):
+            if self._sim_child.poll() is not None or time.monotonic() > deadline:
+                with open(log_path, encoding="utf-8", errors="replace") as fh:
+                    tail = fh.read()[-2000:]
+                raise DeviceError(f"the simulator process did not start: {tail.strip() or 'no output'}")
+            time.sleep(0.02)
+        log.info("simulated SEA: child process %d on sea_pipe %r", self._sim_child.pid, self.channel)
+
+    def _stop_sim_process(self) -> None:
+        child = self._sim_child
+        if child is not None:
+            if child.poll() is None:
+                child.terminate()
+                try:
+                    child.wait(timeout=3.0)
+                except subprocess.TimeoutExpired:
+                    child.kill()
+                    child.wait(timeout=3.0)
+            self._sim_child = None
+        if self._sim_dir is not None:
+            self._sim_dir.cleanup()
+            self._sim_dir = None
+
     def _loopback(self) -> can.BusABC:
         """An in-process `LoopbackBus` on this daemon's channel: `sea daemon --sim`'s bus.
 
@@ -256,7 +336,16 @@ class Daemon:
         if self._sim_bus is not None:
             with contextlib.suppress(Exception):
                 self._sim_bus.shutdown()
+        self._stop_sim_process()
         log.info("daemon stopped")
+
+
+def _die_with_parent() -> None:
+    """In the simulator's child, before exec: SIGTERM when the daemon dies, even by SIGKILL."""
+    with contextlib.suppress(Exception):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
 
 
 def run_daemon(daemon: Daemon, duration: float | None = None) -> int:

@@ -204,6 +204,7 @@ class Engine:
         self.events: list[tuple[float, str]] = []
         self.loop_stats: LoopStats | None = None
         self.on_frames: Callable[[list[Any], list[tuple[int, bytes]], float], None] | None = None
+        self._read_ahead: list[Any] = []  # frames read before this cycle's deadline
 
     # -- client side (any thread) --------------------------------------------------------------
 
@@ -225,16 +226,11 @@ class Engine:
         """One control cycle at time `now` [s]: read, update, write, record."""
         self.now = now
         act = self.actuator
-        frames_in: list[Any] = []
-        # read
-        try:
-            frames_in = self.bus.drain()
-        except BusError as exc:
-            self.bus_error = str(exc)
-        error_frames = act.counters.error_frames
-        act.ingest(frames_in, now)
-        if act.counters.error_frames != error_frames:
-            self._on_error_frames(frames_in, now)
+        # read (what the loop read ahead, before the deadline, first)
+        frames_in = self._read(now)
+        if self._read_ahead:
+            frames_in = self._read_ahead + frames_in
+            self._read_ahead = []
         armed = act.state in (Lifecycle.ACTIVE, Lifecycle.ACTIVATING)
         act.step(now)
         if act.estop_received is not None:
@@ -330,13 +326,11 @@ class Engine:
         if self._estop_pending:
             frames_out.insert(0, act.estop_frame(int(EstopReason.HOST_TRIP)))
             self._estop_pending = False
-        for fid, data in frames_out:
-            try:
-                self.bus.send(fid, data)
-            except BusError as exc:
-                self.send_errors += 1
-                self.bus_error = str(exc)
-                break
+        try:
+            self.bus.send_many(frames_out)
+        except BusError as exc:
+            self.send_errors += 1
+            self.bus_error = str(exc)
         if self.on_frames is not None:
             self.on_frames(frames_in, frames_out, now)
         # record
@@ -370,6 +364,26 @@ class Engine:
         )
         self.cycle_count += 1
 
+    def read_ahead(self, now: float) -> None:
+        """Drain and decode what has arrived, before the deadline (the loop's spin phase); the
+        next cycle reads only what comes after and records both as its frames."""
+        self._read_ahead += self._read(now)
+
+    def _read(self, now: float) -> list[Any]:
+        """Drain the bus and hand every frame to the board drivers, stamped `now`."""
+        act = self.actuator
+        frames: list[Any] = []
+        try:
+            frames = self.bus.drain()
+        except BusError as exc:
+            self.bus_error = str(exc)
+        if frames:
+            error_frames = act.counters.error_frames
+            act.ingest(frames, now)
+            if act.counters.error_frames != error_frames:
+                self._on_error_frames(frames, now)
+        return frames
+
     def _reference(self, now: float) -> tuple[float, int]:
         """The torque reference [N m] of this cycle and the profile cycle index (-1: none)."""
         if self.profile_start >= 0:
@@ -388,6 +402,8 @@ class Engine:
         return 0.0, -1
 
     def _serve_requests(self, now: float) -> None:
+        if self.requests.empty():  # the usual cycle: no exception from get_nowait (1.5 us)
+            return
         for _ in range(MAX_REQUESTS_PER_CYCLE):
             try:
                 req = self.requests.get_nowait()

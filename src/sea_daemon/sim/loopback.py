@@ -12,74 +12,13 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
 from typing import Any
 
 import can
 
+from sea_daemon.canframe import new_frame
+
 __all__ = ["LoopbackBus", "new_frame"]
-
-#: `can.Message`'s attributes as python-can 4 defines them (its `__slots__`).
-_MESSAGE_FIELDS = frozenset(
-    {
-        "timestamp",
-        "arbitration_id",
-        "is_extended_id",
-        "is_remote_frame",
-        "is_error_frame",
-        "channel",
-        "dlc",
-        "data",
-        "is_fd",
-        "is_rx",
-        "bitrate_switch",
-        "error_state_indicator",
-    }
-)
-
-
-def _fast_frame(
-    frame_id: int,
-    data: bytes,
-    timestamp: float,
-    _new: Callable[[type], Any] = object.__new__,
-    _message: type = can.Message,
-) -> can.Message:
-    """A standard data frame built slot by slot: what `can.Message(...)` builds, in a third of
-    its time (its keyword handling and checks cost about 1 us, paid for every simulated frame)."""
-    m: can.Message = _new(_message)
-    m.timestamp = timestamp
-    m.arbitration_id = frame_id
-    m.is_extended_id = False
-    m.is_remote_frame = False
-    m.is_error_frame = False
-    m.channel = None
-    m.data = d = bytearray(data)
-    m.dlc = len(d)
-    m.is_fd = False
-    m.is_rx = True
-    m.bitrate_switch = False
-    m.error_state_indicator = False
-    return m
-
-
-def _slow_frame(frame_id: int, data: bytes, timestamp: float) -> can.Message:
-    return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, timestamp=timestamp)
-
-
-def _pick_frame_factory() -> Callable[[int, bytes, float], can.Message]:
-    """The slot-by-slot builder if it reproduces `can.Message(...)` exactly, else the constructor."""
-    slots = {s for cls in can.Message.__mro__ for s in getattr(cls, "__slots__", ())} - {"__weakref__"}
-    if slots != _MESSAGE_FIELDS:
-        return _slow_frame
-    ref, fast = _slow_frame(0x123, b"\x01\x02", 1.5), _fast_frame(0x123, b"\x01\x02", 1.5)
-    if any(getattr(ref, f) != getattr(fast, f) for f in _MESSAGE_FIELDS):  # pragma: no cover
-        return _slow_frame
-    return _fast_frame
-
-
-#: `new_frame(frame_id, data, timestamp)`: a fresh standard data frame (a real `can.Message`).
-new_frame = _pick_frame_factory()
 
 _channels: dict[str, list[LoopbackBus]] = {}
 _channels_lock = threading.Lock()

@@ -7,6 +7,7 @@ the simulator at the clock's `now` on each arrival. `serve` opens the bus (pytho
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import math
@@ -40,6 +41,7 @@ def run_realtime(
     clock: Clock,
     stop: threading.Event,
     idle_period: float = 0.01,
+    anticipate_s: float = 0.0,
 ) -> None:
     """Serve the bus in real time until `stop` is set: wait for a frame (at most until the next
     timer, and never longer than `idle_period` [s]), then `sim.step(clock.now(), frame)`.
@@ -50,13 +52,24 @@ def run_realtime(
     simulator wake 2000 times a second: a whole CPU under emulation, GIL churn in-process).
 
     Like real boards, the simulator survives a bus that goes down (its timers, the drive's
-    watchdog included, keep running) and logs each drive state change with its own clock."""
+    watchdog included, keep running) and logs each drive state change with its own clock.
+
+    `anticipate_s` > 0: the boards are awake when the host's next frame is due, as real boards on
+    their own processors are. The host's frames come once per control period, so the wait ends
+    `anticipate_s` before the next one is expected and polls until it comes (or until
+    `anticipate_s` after it was due, then waits as usual). A sleeping receiver costs the sender a
+    wake-up of its CPU: on these VMs the daemon's send took 20 us p50 against a sleeping
+    simulator process, which this removes from the loop's cycle, at the price of polling."""
     bus = sim.bus
+    batch: Callable[[], contextlib.AbstractContextManager[Any]] = getattr(
+        bus, "batch", contextlib.nullcontext
+    )
     drive = sim.drive
     last = (drive.state, drive.fault_code)
     valid = drive.counters.valid
     last_valid = -math.inf
     bus_down = False
+    last_rx, period = -math.inf, 0.0  # the host's frames: last arrival [s], period estimate [s]
     while not stop.is_set():
         now = clock.now()
         timeout = min(sim.next_deadline() - now, idle_period)
@@ -64,12 +77,24 @@ def run_realtime(
         error: Exception | None = None
         frame = None
         try:
-            frame = bus.recv(timeout if timeout > 0.0 else 0.0)
+            expected = last_rx + period
+            margin = min(anticipate_s, ANTICIPATE_MAX_SHARE * period)  # 2 kHz: poll 100 us, not 150
+            if margin > 0.0 and now < expected - margin < now + timeout:
+                frame = _anticipate(bus, clock, now, expected, margin, now + timeout)
+                timeout -= clock.now() - now
+            if frame is None:
+                frame = bus.recv(timeout if timeout > 0.0 else 0.0)
         except (can.CanError, OSError) as exc:
             error = exc
         step_at = clock.now()
+        if frame is not None and anticipate_s > 0.0:
+            gap = step_at - last_rx
+            if PERIOD_MIN_S <= gap <= PERIOD_MAX_S:  # the host's period, smoothed
+                period = gap if period <= 0.0 else period + 0.05 * (gap - period)
+            last_rx = step_at
         try:
-            sim.step(step_at, frame)  # frames handled before an error stay handled
+            with batch():  # sea_pipe: a step's answers go out as one datagram
+                sim.step(step_at, frame)  # frames handled before an error stay handled
         except (can.CanError, OSError) as exc:
             error = exc
         if error is not None:
@@ -88,6 +113,24 @@ def run_realtime(
         if drive.counters.valid != valid:
             valid = drive.counters.valid
             last_valid = step_at
+
+
+#: Inter-arrival times taken as the host's control period when anticipating [s].
+PERIOD_MIN_S, PERIOD_MAX_S = 1.5e-4, 0.02
+#: The polling window either side of the expected frame is at most this share of the period.
+ANTICIPATE_MAX_SHARE = 0.2
+
+
+def _anticipate(
+    bus: can.BusABC, clock: Clock, now: float, expected: float, margin: float, limit: float
+) -> can.Message | None:
+    """Wait until `margin` before `expected`, then poll until a frame comes, `margin` after
+    `expected`, or `limit` (the next timer); None if none came."""
+    frame = bus.recv(max(0.0, expected - margin - now))
+    end = min(expected + margin, limit)
+    while frame is None and clock.now() < end:
+        frame = bus.recv(0.0)
+    return frame
 
 
 def _log_drive_change(
@@ -113,7 +156,7 @@ def _log_drive_change(
 def open_bus(interface: str, channel: str, bitrate: int | None = None) -> can.BusABC:
     """Open a python-can bus ignoring ~/.canrc; failures become `BusError`."""
     kwargs: dict[str, Any] = {}
-    if bitrate is not None and interface not in ("socketcan", "virtual"):
+    if bitrate is not None and interface not in ("socketcan", "virtual", "sea_pipe"):
         kwargs["bitrate"] = bitrate
     try:
         return can.Bus(
@@ -199,11 +242,16 @@ def serve(
     console: Console | None = None,
     clock: Clock | None = None,
     bus_factory: Callable[[str, str, int | None], can.BusABC] = open_bus,
+    priority: int = 0,
+    mlockall: bool = False,
+    anticipate_s: float = 0.0,
 ) -> int:
     """`sea sim`: simulate the SEA bench on a CAN bus until SIGINT/SIGTERM (or `stop`).
 
     Returns an exit code: 0 on a clean stop, the `SeaError.exit_code` of a config, fault-plan or
-    bus error (78, 74, ...). Signal handlers are installed only when called from the main thread."""
+    bus error (78, 74, ...). Signal handlers are installed only when called from the main thread.
+    `priority` > 0: the boards run at SCHED_FIFO `priority`, as real boards answer within their
+    cycle (`sea daemon --sim` starts its simulator one below the loop); `mlockall` locks memory."""
     out = console or Console(stderr=True)
     stop = stop or threading.Event()
     try:
@@ -226,8 +274,13 @@ def serve(
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 previous[sig] = signal.signal(sig, on_signal)
+        if priority > 0 or mlockall:
+            from sea_daemon.config import RealtimeConfig
+            from sea_daemon.runtime.rt import apply_realtime
+
+            apply_realtime(RealtimeConfig(sched_fifo_priority=priority, mlockall=mlockall, spin_us=0.0))
         out.print("[green]simulating; Ctrl-C to stop[/green]")
-        run_realtime(sim, clk, stop)
+        run_realtime(sim, clk, stop, anticipate_s=anticipate_s)
         st = sim.stats
         out.print(
             f"sea sim: stopped after {sim.time - sim.start_time:.3f} s; frames rx {st.frames_rx}, "
