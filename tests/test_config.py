@@ -60,6 +60,10 @@ def test_overrides_and_cross_checks() -> None:
     assert load_config(overrides={"control.omega_q_hz": 2.5}).control.omega_q_hz == 2.5
     with pytest.raises(ConfigError, match="shorter than two control periods"):
         load_config(overrides={"drive.watchdog_ms": 1, "loop.rate_hz": 1000})
+    # the default 5 ms sample age at 200 Hz would trip on every normal sample (10 ms old at most)
+    with pytest.raises(ConfigError, match="limits.sample_age_max: 5 ms is shorter than two control"):
+        load_config(overrides={"loop.rate_hz": 200})
+    assert load_config(overrides={"loop.rate_hz": 200, "limits.sample_age_max": 0.01}).loop.rate_hz == 200
 
 
 def test_schema_documents_every_leaf() -> None:

@@ -123,6 +123,7 @@ def test_daemon_notifies_ready_and_stopping(notify_socket: socket.socket, tmp_pa
         ROOT / "config" / "cpea.yaml",
         {
             "loop.rate_hz": 200.0,
+            "limits.sample_age_max": 0.02,
             "control.kp": 0.1,
             "control.kd": 0.005,
             "loop.realtime.sched_fifo_priority": 0,

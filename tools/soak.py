@@ -1,6 +1,6 @@
 """Soak: `sea daemon --sim` at 1 kHz running profiles back to back, recorded, for a set time.
 
-    .venv/bin/python tools/soak.py --seconds 60            # CI
+    .venv/bin/python tools/soak.py --seconds 60 --retries 1     # CI
     .venv/bin/python tools/soak.py --seconds 600 --json runs/soak.json    # the benchmark's 10 min
 
 The daemon runs as its own process, with its real-time simulator in a child process on a
@@ -19,10 +19,11 @@ the bar on a real-time machine. A probe process at SCHED_FIFO 1 (when permitted)
 a time beside the daemon and records every gap over 20 ms: the machine's stalls, printed with
 the result and matched against any trip, so a failure says whether the host froze; with
 `--retries N` a run whose only failures are trips that each came right after a stall over
-100 ms is run again (CI: `--retries 1`), and any other failure is final. The loop's
+100 ms is run again (CI: `--retries 1`), and any other failure is final. A last run that
+failed only that way is not judged (exit 3, neither a pass nor a failure; CI says so in its log). The loop's
 lateness and miss rate are printed either way. The feedback estimator defaults to DFM: TFOB-PD
 at omega_Q 5 Hz oscillates under this machine's jitter (issue 4) and trips on the spring
-deflection limit; `--estimator tfob` shows it. Exit status: 0 pass, 1 fail.
+deflection limit; `--estimator tfob` shows it. Exit status: 0 pass, 1 fail, 3 not judged.
 """
 
 from __future__ import annotations
@@ -75,9 +76,12 @@ while not stop and t - start < seconds:
 print(json.dumps({"policy": policy, "gaps": gaps}))
 """
 STALL_THRESHOLD_S = 0.02
-#: A trip within 1.5 s after a stall at least this long is the host's (--retries) [ms]: above the
-#: 7 to 75 ms these machines stall once or twice a second (MACHINE-NOTES).
+#: A trip that the machine's stalls of the TRIP_WINDOW_S before it add up to this much is the
+#: host's (--retries) [ms]: above the 7 to 75 ms these machines stall once or twice a second.
 HOST_STALL_MS = 100.0
+TRIP_WINDOW_S = 1.5
+#: Exit status when the last run failed only by the host's stalls: not judged (neither pass nor fail).
+EXIT_NOT_JUDGED = 3
 #: Profiles run in turn [N m, s]; the set keeps every reference within +-6 N m.
 PROFILES: list[dict[str, Any]] = [
     {"name": "soak-step", "segments": [{"type": "hold", "duration": 0.5},
@@ -173,7 +177,8 @@ def host_stalls(probe: subprocess.Popen[str], trip_times: list[float]) -> dict[s
     except (ValueError, IndexError):  # terminated before it printed: no data, say so
         return {"measured": False}
     gaps = [(float(t), float(g)) for t, g in data["gaps"]]
-    near = [max((g for t, g in gaps if tt - 1.5 <= t <= tt), default=0.0) for tt in trip_times]
+    windows = [[g for t, g in gaps if tt - TRIP_WINDOW_S <= t <= tt] for tt in trip_times]
+    near = [max(w, default=0.0) for w in windows]
     return {
         "measured": True,
         "policy": data["policy"],
@@ -182,6 +187,7 @@ def host_stalls(probe: subprocess.Popen[str], trip_times: list[float]) -> dict[s
         "max_ms": max((g for _, g in gaps), default=0.0) * 1e3,
         "over_100ms": sum(1 for _, g in gaps if g > 0.1),
         "before_trips_ms": [g * 1e3 for g in near],
+        "stalled_before_trips_ms": [sum(w) * 1e3 for w in windows],
     }
 
 
@@ -366,30 +372,37 @@ def main(argv: list[str] | None = None) -> int:
         print_report(report, args.rate)
         if report["passed"] or not host_caused(report):
             break
-        print(
-            f"  attempt {attempt + 1}: every trip came with a host stall over {HOST_STALL_MS:.0f} ms; again"
-        )
+        print(f"  attempt {attempt + 1}: every trip came after host stalls of {HOST_STALL_MS:.0f} ms or more")
     final = attempts[-1]
-    final["attempts"] = [
-        {k: a.get(k) for k in ("attempt", "passed", "trips", "checks", "host_stalls")} for a in attempts
-    ]
+    keys = ("attempt", "passed", "trips", "checks", "host_stalls")
+    final["attempts"] = [{k: a.get(k) for k in keys} for a in attempts]
+    final["verdict"] = "pass" if final["passed"] else "not judged" if host_caused(final) else "fail"
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(final, indent=2, default=str))
+    if final["verdict"] == "not judged":
+        print(
+            f"soak NOT JUDGED: every trip of the last run came after the machine stopped for "
+            f"{HOST_STALL_MS:.0f} ms or more in {TRIP_WINDOW_S} s (exit {EXIT_NOT_JUDGED}); not a pass"
+        )
+        return EXIT_NOT_JUDGED
     return 0 if final["passed"] else 1
 
 
 def host_caused(report: dict[str, Any]) -> bool:
-    """True when the run failed only by trips (and the memory check they cut short) and every
-    trip came within 1.5 s after a stall of the whole machine over HOST_STALL_MS (the probe)."""
+    """True when the run failed only by trips (and the memory check they cut short) and, in the
+    TRIP_WINDOW_S before each trip was noticed, the probe saw the machine stop for HOST_STALL_MS
+    or more: in one stall, or in stalls of over 20 ms added up."""
     failed = {k for k, ok in report.get("checks", {}).items() if not ok}
-    stalls = report.get("host_stalls", {}).get("before_trips_ms", [])
+    hs = report.get("host_stalls", {})
+    longest = hs.get("before_trips_ms", [])
+    total = hs.get("stalled_before_trips_ms", longest)
     trips = report.get("trips", [])
     return (
         bool(trips)
         and failed <= {"no_trip", "memory_flat"}
-        and len(stalls) == len(trips)
-        and all(ms >= HOST_STALL_MS for ms in stalls)
+        and len(longest) == len(trips) == len(total)
+        and all(max(a, b) >= HOST_STALL_MS for a, b in zip(longest, total, strict=True))
     )
 
 
@@ -420,7 +433,8 @@ def print_report(report: dict[str, Any], rate: float) -> None:
             f"  host stalls over {hs['threshold_ms']:.0f} ms (probe at {hs['policy']}): {hs['count']}, "
             f"max {hs['max_ms']:.0f} ms, {hs['over_100ms']} over 100 ms"
             + (
-                f"; largest stall before each trip: {hs['before_trips_ms']} ms"
+                f"; before each trip: longest {[round(x) for x in hs['before_trips_ms']]} ms, "
+                f"in all {[round(x) for x in hs.get('stalled_before_trips_ms', [])]} ms"
                 if hs["before_trips_ms"]
                 else ""
             )

@@ -385,6 +385,13 @@ def _cross_checks(cfg: Config) -> list[str]:
     watchdog_s = cfg.drive.watchdog_ms / 1000.0
     if watchdog_s < 2.0 / cfg.loop.rate_hz:
         problems.append(f"drive.watchdog_ms: {cfg.drive.watchdog_ms} ms is shorter than two control periods")
+    period = 1.0 / cfg.loop.rate_hz
+    if cfg.limits.sample_age_max < 2.0 * period:
+        # a sample answers the previous cycle's SYNC: its normal age at a deadline is one period
+        problems.append(
+            f"limits.sample_age_max: {cfg.limits.sample_age_max * 1e3:g} ms is shorter than two control "
+            f"periods at {cfg.loop.rate_hz:g} Hz ({2e3 * period:g} ms): every sample would trip SAMPLE_STALE"
+        )
     nyquist = cfg.loop.rate_hz / 2.0
     if cfg.control.omega_q_hz >= nyquist:
         problems.append(f"control.omega_q_hz must be below the Nyquist rate {nyquist} Hz")

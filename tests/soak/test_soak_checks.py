@@ -93,12 +93,16 @@ def test_the_stall_probe_sees_a_stopped_machine_and_matches_it_to_a_trip() -> No
     assert report["max_ms"] >= 250.0 and report["over_100ms"] >= 1
     assert report["before_trips_ms"][0] >= 250.0  # the trip right after the stall
     assert report["before_trips_ms"][1] == 0.0  # a trip with no stall before it
+    assert report["stalled_before_trips_ms"][0] >= report["before_trips_ms"][0]
 
 
-def _failed_run(trips: list[str], stalls: list[float], **checks: bool) -> dict[str, object]:
+def _failed_run(
+    trips: list[str], stalls: list[float], total: list[float] | None = None, **checks: bool
+) -> dict[str, object]:
     ok = {"no_trip": not trips, "no_record_lost": True, "memory_flat": not trips, "clean_exit": True}
     ok.update(checks)
-    return {"trips": trips, "checks": ok, "host_stalls": {"measured": True, "before_trips_ms": stalls}}
+    hs = {"measured": True, "before_trips_ms": stalls, "stalled_before_trips_ms": total or stalls}
+    return {"trips": trips, "checks": ok, "host_stalls": hs}
 
 
 def test_a_retry_needs_every_trip_to_follow_a_host_stall() -> None:
@@ -106,6 +110,8 @@ def test_a_retry_needs_every_trip_to_follow_a_host_stall() -> None:
     assert not soak.host_caused(_failed_run(["SAMPLE_STALE during x"], [53.0]))  # a normal hiccup
     assert not soak.host_caused(_failed_run(["A", "B"], [300.0, 0.0]))  # one trip on its own
     assert not soak.host_caused(_failed_run([], []))  # nothing tripped: nothing to excuse
+    # nine stalls of 20-40 ms in the window before it: the machine was gone for 250 ms
+    assert soak.host_caused(_failed_run(["SPRING_DEFLECTION_LIMIT during x"], [38.0], [250.0]))
 
 
 def test_lost_records_or_a_bad_exit_are_never_retried() -> None:

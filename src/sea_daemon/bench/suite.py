@@ -334,7 +334,8 @@ def _loop_tables(r: dict[str, Any]) -> list[str]:
             "|---|---|---|",
         ]
         for label, x in bd["phases"].items():
-            out.append(f"| {label} | {_f(x['p50_us'])} | {_f(x['per_cycle_mean_us'])} |")
+            p50 = _f(x["p50_us"]) if x["calls_per_cycle"] > 0 else "- (not called: nothing left)"
+            out.append(f"| {label} | {p50} | {_f(x['per_cycle_mean_us'])} |")
         out.append(f"| rest (inputs, telemetry record, bookkeeping) | - | {_f(bd['rest_mean_us'])} |")
         out.append(f"| **whole cycle** | {_f(bd['cycle_p50_us'])} | {_f(bd['cycle_mean_us'])} |")
         out.append(
