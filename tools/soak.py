@@ -1,6 +1,6 @@
 """Soak: `sea daemon --sim` at 1 kHz running profiles back to back, recorded, for a set time.
 
-    .venv/bin/python tools/soak.py --seconds 60 --retries 1     # CI
+    .venv/bin/python tools/soak.py --seconds 60 --retries 2     # CI
     .venv/bin/python tools/soak.py --seconds 600 --json runs/soak.json    # the benchmark's 10 min
 
 The daemon runs as its own process, with its real-time simulator in a child process on a
@@ -15,11 +15,12 @@ The limits default to what this project's shared, soft-real-time VMs need: sampl
 old and a 250 ms drive watchdog (the protocol's ceiling is 255 ms), because these machines
 stall for 7 to 75 ms once or twice a second and for about 200 ms at times (a 205 ms stall
 tripped a 200 ms limit in a CI run). `--strict` keeps the config's own limits (5 ms, 20 ms),
-the bar on a real-time machine. A probe process at SCHED_FIFO 1 (when permitted) sleeps 1 ms at
-a time beside the daemon and records every gap over 20 ms: the machine's stalls, printed with
+the bar on a real-time machine. A probe process per CPU, pinned, at SCHED_FIFO 1 (when
+permitted), sleeps 1 ms at
+a time beside the daemon and records every gap over 3 ms: the machine's stalls, printed with
 the result and matched against any trip, so a failure says whether the host froze; with
 `--retries N` a run whose only failures are trips that each came right after a stall over
-100 ms is run again (CI: `--retries 1`), and any other failure is final. A last run that
+100 ms is run again (CI: `--retries 2`), and any other failure is final. A last run that
 failed only that way is not judged (exit 3, neither a pass nor a failure; CI says so in its log). The loop's
 lateness and miss rate are printed either way. The feedback estimator defaults to DFM: TFOB-PD
 at omega_Q 5 Hz oscillates under this machine's jitter (issue 4) and trips on the spring
@@ -56,7 +57,9 @@ SOFT_LIMITS: dict[str, Any] = {
 #: `threshold` [s] as JSON.
 STALL_PROBE = """
 import json, os, signal, sys, time
-seconds, threshold = float(sys.argv[1]), float(sys.argv[2])
+seconds, threshold, cpu = float(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
+if cpu >= 0:
+    os.sched_setaffinity(0, {cpu})
 stop = []
 signal.signal(signal.SIGTERM, lambda *_: stop.append(1))  # SIGTERM: report and exit
 try:
@@ -73,9 +76,9 @@ while not stop and t - start < seconds:
     if t2 - t > threshold:
         gaps.append((t, t2 - t))
     t = t2
-print(json.dumps({"policy": policy, "gaps": gaps}))
+print(json.dumps({"policy": policy, "cpu": cpu, "gaps": gaps}))
 """
-STALL_THRESHOLD_S = 0.02
+STALL_THRESHOLD_S = 0.003  # the probe wakes every 1 ms; our FIFO threads run < 0.5 ms at a time
 #: A trip that the machine's stalls of the TRIP_WINDOW_S before it add up to this much is the
 #: host's (--retries) [ms]: above the 7 to 75 ms these machines stall once or twice a second.
 HOST_STALL_MS = 100.0
@@ -163,31 +166,57 @@ def recording_check(csv: Path) -> dict[str, Any]:
     }
 
 
-def host_stalls(probe: subprocess.Popen[str], trip_times: list[float]) -> dict[str, Any]:
-    """Stop the probe and summarize the machine's stalls; for each trip, the largest stall in the
-    second before it was noticed (the client polls twice a second)."""
-    probe.terminate()
-    try:
-        out, _ = probe.communicate(timeout=10.0)
-    except subprocess.TimeoutExpired:
-        probe.kill()
-        out, _ = probe.communicate()
-    try:
-        data = json.loads(out.strip().splitlines()[-1])
-    except (ValueError, IndexError):  # terminated before it printed: no data, say so
+def start_probes(seconds: float) -> list[subprocess.Popen[str]]:
+    """One stall probe pinned to each CPU this process may use: these VMs stall one vCPU at a
+    time too, which a single probe on the other one would not see."""
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else [-1]
+    return [
+        subprocess.Popen(
+            [sys.executable, "-c", STALL_PROBE, str(seconds), str(STALL_THRESHOLD_S), str(cpu)],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        for cpu in cpus
+    ]
+
+
+def host_stalls(probes: list[subprocess.Popen[str]], trip_times: list[float]) -> dict[str, Any]:
+    """Stop the probes and summarize the machine's stalls. For each trip, in the TRIP_WINDOW_S
+    before it was noticed (the client polls twice a second): the longest stall on any CPU and,
+    per CPU, the stalls added up (the largest of those sums)."""
+    results = []
+    for probe in probes:
+        probe.terminate()
+    for probe in probes:
+        try:
+            out, _ = probe.communicate(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            probe.kill()
+            out, _ = probe.communicate()
+        try:
+            results.append(json.loads(out.strip().splitlines()[-1]))
+        except (ValueError, IndexError):  # terminated before it printed: that CPU unmeasured
+            continue
+    if not results:
         return {"measured": False}
-    gaps = [(float(t), float(g)) for t, g in data["gaps"]]
-    windows = [[g for t, g in gaps if tt - TRIP_WINDOW_S <= t <= tt] for tt in trip_times]
-    near = [max(w, default=0.0) for w in windows]
+    per_cpu = [[(float(t), float(g)) for t, g in r["gaps"]] for r in results]
+    gaps = [gap for cpu_gaps in per_cpu for gap in cpu_gaps]
+
+    def window(cpu_gaps: list[tuple[float, float]], tt: float) -> list[float]:
+        return [g for t, g in cpu_gaps if tt - TRIP_WINDOW_S <= t <= tt]
+
     return {
         "measured": True,
-        "policy": data["policy"],
+        "policy": results[0]["policy"] if results else "none",
+        "cpus": [r.get("cpu") for r in results],
         "threshold_ms": STALL_THRESHOLD_S * 1e3,
         "count": len(gaps),
         "max_ms": max((g for _, g in gaps), default=0.0) * 1e3,
         "over_100ms": sum(1 for _, g in gaps if g > 0.1),
-        "before_trips_ms": [g * 1e3 for g in near],
-        "stalled_before_trips_ms": [sum(w) * 1e3 for w in windows],
+        "before_trips_ms": [max(window(gaps, tt), default=0.0) * 1e3 for tt in trip_times],
+        "stalled_before_trips_ms": [
+            max((sum(window(c, tt)) for c in per_cpu), default=0.0) * 1e3 for tt in trip_times
+        ],
     }
 
 
@@ -239,11 +268,7 @@ def soak(args: argparse.Namespace) -> dict[str, Any]:
     memory: list[tuple[float, int]] = []
     profiles_run: list[str] = []
     trip_times: list[float] = []
-    probe = subprocess.Popen(
-        [sys.executable, "-c", STALL_PROBE, str(args.seconds + 90.0), str(STALL_THRESHOLD_S)],
-        stdout=subprocess.PIPE,
-        text=True,
-    )
+    probes = start_probes(args.seconds + 90.0)
     try:
         deadline = time.monotonic() + 60
         while not Path(sock).exists():
@@ -313,7 +338,7 @@ def soak(args: argparse.Namespace) -> dict[str, Any]:
                 daemon.kill()
         log.close()
         report["daemon_exit"] = daemon.returncode
-        report["host_stalls"] = host_stalls(probe, trip_times)
+        report["host_stalls"] = host_stalls(probes, trip_times)
         if not args.keep:
             import shutil
 
@@ -392,7 +417,7 @@ def main(argv: list[str] | None = None) -> int:
 def host_caused(report: dict[str, Any]) -> bool:
     """True when the run failed only by trips (and the memory check they cut short) and, in the
     TRIP_WINDOW_S before each trip was noticed, the probe saw the machine stop for HOST_STALL_MS
-    or more: in one stall, or in stalls of over 20 ms added up."""
+    or more: in one stall, or in stalls of over 3 ms on one CPU added up."""
     failed = {k for k, ok in report.get("checks", {}).items() if not ok}
     hs = report.get("host_stalls", {})
     longest = hs.get("before_trips_ms", [])
@@ -430,7 +455,8 @@ def print_report(report: dict[str, Any], rate: float) -> None:
     hs = report.get("host_stalls", {})
     if hs.get("measured"):
         print(
-            f"  host stalls over {hs['threshold_ms']:.0f} ms (probe at {hs['policy']}): {hs['count']}, "
+            f"  host stalls over {hs['threshold_ms']:.0f} ms (a probe at {hs['policy']} on each of CPUs "
+            f"{hs.get('cpus')}): {hs['count']}, "
             f"max {hs['max_ms']:.0f} ms, {hs['over_100ms']} over 100 ms"
             + (
                 f"; before each trip: longest {[round(x) for x in hs['before_trips_ms']]} ms, "

@@ -35,3 +35,64 @@ def test_stats_percentiles() -> None:
     lat = dut.lateness_dist()
     assert (lat.p50_us, lat.p99_us, lat.max_us) == pytest.approx((499, 989, 999))
     assert dut.work_dist().max_us == pytest.approx(1998)
+
+
+def test_read_ahead_runs_once_per_cycle_before_its_deadline() -> None:
+    """On the real clock: read_ahead(now) once per cycle, as the spin phase starts, before the
+    deadline; its time goes to LoopStats.read_ahead, not into the work time."""
+    import time
+
+    from sea_daemon.runtime.clock import MonotonicClock
+
+    calls: list[float] = []
+    deadlines: list[float] = []
+
+    def read_ahead(now: float) -> None:
+        calls.append(now)
+        time.sleep(0.0002)  # 200 us of reading: in read_ahead, not in work
+
+    stats = LoopStats(64)
+    loop = FixedRateLoop(
+        lambda now, period: deadlines.append(now),
+        200.0,
+        MonotonicClock(),
+        spin_s=0.001,
+        stats=stats,
+        read_ahead=read_ahead,
+    )
+    loop.run(threading.Event(), max_cycles=20)
+    assert len(deadlines) == 20
+    # every cycle but the first (its deadline is the start) was read ahead, before its deadline
+    ahead = [c for c in calls if any(0.0 < d - c <= 0.0015 for d in deadlines)]
+    assert len(ahead) == len(calls) >= 15
+    times = list(stats.read_ahead)[:20]
+    assert sum(1 for t in times if t >= 0.0002) >= 15
+    assert sorted(stats.work[:20])[10] < 0.0002  # the 200 us of reading is not in the work
+
+
+def test_read_ahead_is_skipped_after_an_oversleep(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A wake-up already past the deadline leaves the reading to the cycle (its `now` is the
+    deadline: frames read later would be stamped after it)."""
+    import time
+    import types
+
+    from sea_daemon.runtime import loop as loop_module
+    from sea_daemon.runtime.clock import MonotonicClock
+
+    calls: list[float] = []
+    deadlines: list[float] = []
+    oversleep = types.SimpleNamespace(
+        sleep=lambda s: time.sleep(s + 0.015), monotonic_ns=time.monotonic_ns
+    )  # every coarse sleep ends 15 ms late: past the 10 ms period's deadline
+    monkeypatch.setattr(loop_module, "time", oversleep)
+    loop = FixedRateLoop(
+        lambda now, period: deadlines.append(now),
+        100.0,
+        MonotonicClock(),
+        spin_s=0.001,
+        read_ahead=calls.append,
+    )
+    loop.run(threading.Event(), max_cycles=10)
+    assert len(calls) < len(deadlines)  # the overslept waits read nothing ahead
+    for c in calls:  # and whatever was read ahead was read before its cycle's deadline
+        assert c < min(d for d in deadlines if d > c - 1e-9)

@@ -78,7 +78,7 @@ def test_the_stall_probe_sees_a_stopped_machine_and_matches_it_to_a_trip() -> No
     import time
 
     probe = subprocess.Popen(
-        [sys.executable, "-c", soak.STALL_PROBE, "30", str(soak.STALL_THRESHOLD_S)],
+        [sys.executable, "-c", soak.STALL_PROBE, "30", str(soak.STALL_THRESHOLD_S), "-1"],
         stdout=subprocess.PIPE,
         text=True,
     )
@@ -88,12 +88,25 @@ def test_the_stall_probe_sees_a_stopped_machine_and_matches_it_to_a_trip() -> No
     probe.send_signal(signal.SIGCONT)
     time.sleep(0.2)
     trip_at = time.monotonic()
-    report = soak.host_stalls(probe, [trip_at, trip_at + 100.0])
+    report = soak.host_stalls([probe], [trip_at, trip_at + 100.0])
     assert report["measured"]
     assert report["max_ms"] >= 250.0 and report["over_100ms"] >= 1
     assert report["before_trips_ms"][0] >= 250.0  # the trip right after the stall
     assert report["before_trips_ms"][1] == 0.0  # a trip with no stall before it
     assert report["stalled_before_trips_ms"][0] >= report["before_trips_ms"][0]
+
+
+def test_there_is_a_pinned_probe_per_cpu() -> None:
+    import os
+    import time
+
+    probes = soak.start_probes(30.0)
+    try:
+        assert len(probes) == len(os.sched_getaffinity(0))
+        time.sleep(1.5)  # interpreter start-up: a probe stopped before its loop reports nothing
+    finally:
+        report = soak.host_stalls(probes, [])
+    assert report["measured"] and sorted(report["cpus"]) == sorted(os.sched_getaffinity(0))
 
 
 def _failed_run(

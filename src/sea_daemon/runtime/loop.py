@@ -191,8 +191,8 @@ class FixedRateLoop:
         coarse = remaining - self.spin_s
         if coarse > 0:
             time.sleep(coarse)
-        if self.read_ahead is not None:
-            t0 = clock.now()
+        t0 = clock.now()
+        if self.read_ahead is not None and t0 < deadline:  # not after an oversleep: the cycle reads
             self.read_ahead(t0)
             self._read_ahead_s = clock.now() - t0
         now_ns = time.monotonic_ns
