@@ -102,6 +102,14 @@ class RealtimeConfig:
     timer_slack_ns: int = spec(1, "prctl PR_SET_TIMERSLACK for the loop thread", "ns", lo=1)
     spin_us: float = spec(200.0, "sleep to this long before the deadline, then spin", "us", lo=0.0, hi=5000.0)
     gc_freeze: bool = spec(True, "gc.freeze() at start and gc disabled inside the loop")
+    cpu_dma_latency_us: int = spec(
+        0,
+        "PM QoS request held on /dev/cpu_dma_latency while the loop runs: idle CPUs take no idle "
+        "state slower to leave than this (0, cyclictest's default: they poll, never halt); -1: off",
+        "us",
+        lo=-1,
+        hi=100_000,
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -487,6 +495,7 @@ SHARED_MACHINE_OVERRIDES: dict[str, Any] = {
     "drive.watchdog_ms": 250,
     "loop.realtime.sched_fifo_priority": 0,
     "loop.realtime.mlockall": False,
+    "loop.realtime.cpu_dma_latency_us": -1,  # idle CPUs polling is not for a shared machine
 }
 
 

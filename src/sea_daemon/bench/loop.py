@@ -111,8 +111,11 @@ def bare_block(rate: float, seconds: float, rt: RealtimeConfig, warmup: float = 
     stop = threading.Event()
 
     def run() -> None:
-        apply_realtime(rt)
-        loop.run(stop)
+        report = apply_realtime(rt)
+        try:
+            loop.run(stop)
+        finally:
+            report.release()
 
     thread = threading.Thread(target=run, name="bench-bare-loop", daemon=True)
     thread.start()
@@ -299,6 +302,18 @@ class ApiLoad:
                 p.wait()
 
 
+def realtime_note(rt: RealtimeConfig) -> str:
+    """The real-time set-up both loops ran with, in words, for the report."""
+    parts = [f"SCHED_FIFO {rt.sched_fifo_priority}" if rt.sched_fifo_priority else "SCHED_OTHER"]
+    parts += ["mlockall"] if rt.mlockall else []
+    parts += [f"sleep then spin {rt.spin_us:g} us", f"timer slack {rt.timer_slack_ns} ns"]
+    if rt.cpu_dma_latency_us >= 0:
+        parts.append(f"CPU-latency request {rt.cpu_dma_latency_us} us (idle CPUs poll, never halt)")
+    else:
+        parts.append("no CPU-latency request (idle CPUs halt)")
+    return ", ".join(parts)
+
+
 # -- the figures --------------------------------------------------------------------------------
 
 
@@ -342,6 +357,7 @@ def lateness_and_work(
     work = {"p50_us": w["p50_us"], "p99_us": w["p99_us"], "p999_us": w["p999_us"], "max_us": w["max_us"]}
     work["sim"] = SIM_PLACEMENT
     lateness["sim"] = SIM_PLACEMENT
+    lateness["realtime"] = realtime_note(rt)
     lateness["blocks_per_rate"] = mode.blocks
     lateness["block_s"] = mode.block_s
     return lateness, work, blocks

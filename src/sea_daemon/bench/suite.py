@@ -289,6 +289,9 @@ def to_markdown(r: dict[str, Any]) -> str:
     ]
     lines += [f"| {a} | {b} | {c} | {d} | {e} |" for a, b, c, d, e in table_rows(r)]
     lines += ["", f"Simulator placement: {_sim_note(r)}.", "", NOISE_NOTE]
+    rt_note = (r.get("loop_lateness") or {}).get("realtime")
+    if rt_note:
+        lines += ["", f"Real-time set-up, daemon and bare loop alike: {rt_note}."]
     lines += _loop_tables(r)
     for note in m.get("notes", []):
         lines += ["", note]

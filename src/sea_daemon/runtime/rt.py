@@ -1,8 +1,15 @@
 """Real-time set-up of the loop thread: each step tried, and what happened reported.
 
-SCHED_FIFO, CPU affinity, mlockall, timer slack and a frozen, disabled garbage collector. Where
-a step is not permitted the daemon warns and goes on soft-real-time (see MACHINE-NOTES: stalls
-of 7 to 75 ms happen here whatever the scheduling).
+SCHED_FIFO, CPU affinity, mlockall, timer slack, a frozen, disabled garbage collector, and a
+CPU-latency (PM QoS) request that keeps idle CPUs out of slow idle states. Where a step is not
+permitted the daemon warns and goes on soft-real-time (see MACHINE-NOTES: stalls of 7 to 75 ms
+happen here whatever the scheduling).
+
+The PM QoS request is the one step that is not the thread's: it holds for the whole machine while
+its file stays open, so the report owns it and `RealtimeReport.release()` (or the process's end,
+SIGKILL included: the kernel drops a request with its file) gives it back. On these VMs an idle
+vCPU halts and the host runs others on its core: a 1 kHz cycle that wakes from a halt found cold
+caches and took 81 us p50; with the request at 0 us (idle CPUs poll) the same cycle took 42 us.
 """
 
 from __future__ import annotations
@@ -12,6 +19,7 @@ import ctypes.util
 import gc
 import logging
 import os
+import struct
 import sys
 from dataclasses import dataclass, field
 
@@ -22,6 +30,8 @@ log = logging.getLogger(__name__)
 MCL_CURRENT = 1
 MCL_FUTURE = 2
 PR_SET_TIMERSLACK = 29
+#: The kernel's CPU-latency PM QoS interface: write an int32 [us], keep the file open.
+CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
 
 
 @dataclass(slots=True)
@@ -29,6 +39,8 @@ class RealtimeReport:
     """What each real-time step did: 'ok', 'off' or the reason it failed."""
 
     steps: dict[str, str] = field(default_factory=dict)
+    #: The open /dev/cpu_dma_latency whose request holds while it is open (None: none held).
+    latency_fd: int | None = None
 
     @property
     def hard(self) -> bool:
@@ -38,6 +50,29 @@ class RealtimeReport:
     def summary(self) -> str:
         """One line for the log."""
         return ", ".join(f"{k}={v}" for k, v in self.steps.items())
+
+    def release(self) -> None:
+        """Give back the CPU-latency request (idle CPUs may halt again); idempotent."""
+        fd, self.latency_fd = self.latency_fd, None
+        if fd is not None:
+            os.close(fd)
+
+
+def hold_cpu_latency(us: int, path: str = CPU_DMA_LATENCY) -> tuple[int | None, str]:
+    """Ask the kernel that no idle CPU take longer than `us` [us] to wake (a PM QoS request).
+
+    Returns the open file that holds the request and 'ok', or None and why it failed (no such
+    device off Linux or in a container, EACCES without root)."""
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CLOEXEC)
+    except OSError as exc:
+        return None, f"{path}: {exc.strerror}"
+    try:
+        os.write(fd, struct.pack("=i", us))
+    except OSError as exc:
+        os.close(fd)
+        return None, f"{path}: {exc.strerror}"
+    return fd, "ok"
 
 
 def _libc() -> ctypes.CDLL | None:
@@ -85,6 +120,10 @@ def apply_realtime(cfg: RealtimeConfig, thread_level: bool = True) -> RealtimeRe
         gc.collect()
         gc.freeze()
         steps["gc_freeze"] = "ok"
+    if cfg.cpu_dma_latency_us >= 0:
+        report.latency_fd, steps["cpu_dma_latency"] = hold_cpu_latency(cfg.cpu_dma_latency_us)
+    else:
+        steps["cpu_dma_latency"] = "off"
     # a thread that wants the GIL waits at most this long for a busy one to yield it
     sys.setswitchinterval(2e-4)
     steps["switch_interval"] = "200us"

@@ -328,6 +328,8 @@ class Daemon:
         self.stop_event.set()
         if self._loop_thread is not None:
             self._loop_thread.join(timeout=2.0)
+        if self.rt_report is not None:
+            self.rt_report.release()  # idle CPUs may halt again
         if self.bus is not None:
             self.bus.close()
         self._sim_stop.set()

@@ -278,7 +278,12 @@ def serve(
             from sea_daemon.config import RealtimeConfig
             from sea_daemon.runtime.rt import apply_realtime
 
-            apply_realtime(RealtimeConfig(sched_fifo_priority=priority, mlockall=mlockall, spin_us=0.0))
+            # the CPU-latency request is the whole machine's: the daemon holds it if configured
+            apply_realtime(
+                RealtimeConfig(
+                    sched_fifo_priority=priority, mlockall=mlockall, spin_us=0.0, cpu_dma_latency_us=-1
+                )
+            )
         out.print("[green]simulating; Ctrl-C to stop[/green]")
         run_realtime(sim, clk, stop, anticipate_s=anticipate_s)
         st = sim.stats
