@@ -11,7 +11,12 @@ from pathlib import Path
 import pytest
 
 from sea_daemon.config import RealtimeConfig
-from sea_daemon.runtime.rt import CPU_DMA_LATENCY, apply_realtime, hold_cpu_latency
+from sea_daemon.runtime.rt import (
+    CPU_DMA_LATENCY,
+    apply_realtime,
+    effective_cpu_latency_us,
+    hold_cpu_latency,
+)
 
 #: A set-up that touches nothing but the CPU-latency request (and the switch interval).
 QUIET = {"sched_fifo_priority": 0, "mlockall": False, "gc_freeze": False}
@@ -49,21 +54,16 @@ def test_off_is_reported_and_holds_nothing() -> None:
     report.release()  # nothing to give back: no error
 
 
-def _effective_latency_us() -> int:
-    with open(CPU_DMA_LATENCY, "rb") as f:  # reading gives the machine's current bound
-        return int(struct.unpack("=i", f.read(4))[0])
-
-
 @pytest.mark.skipif(not os.access(CPU_DMA_LATENCY, os.W_OK), reason=f"{CPU_DMA_LATENCY} not writable")
 def test_the_kernel_holds_the_request_until_release() -> None:
-    before = _effective_latency_us()
+    before = effective_cpu_latency_us()
     report = apply_realtime(RealtimeConfig(**QUIET, cpu_dma_latency_us=0))
     try:
         assert report.steps["cpu_dma_latency"] == "ok"
         assert report.latency_fd is not None
-        assert _effective_latency_us() == 0
+        assert effective_cpu_latency_us() == 0
     finally:
         report.release()
     assert report.latency_fd is None
-    assert _effective_latency_us() == before
+    assert effective_cpu_latency_us() == before
     report.release()  # idempotent

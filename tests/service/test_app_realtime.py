@@ -5,29 +5,23 @@ from __future__ import annotations
 
 import logging
 import os
-import struct
 import time
 from pathlib import Path
 
 import pytest
 
 from sea_daemon.config import SHARED_MACHINE_OVERRIDES, load_config
-from sea_daemon.runtime.rt import CPU_DMA_LATENCY
+from sea_daemon.runtime.rt import CPU_DMA_LATENCY, effective_cpu_latency_us
 from sea_daemon.service.app import Daemon
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def _effective_latency_us() -> int:
-    with open(CPU_DMA_LATENCY, "rb") as f:
-        return int(struct.unpack("=i", f.read(4))[0])
 
 
 @pytest.mark.skipif(not os.access(CPU_DMA_LATENCY, os.W_OK), reason=f"{CPU_DMA_LATENCY} not writable")
 def test_daemon_holds_the_cpu_latency_request_while_running(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
-    before = _effective_latency_us()
+    before = effective_cpu_latency_us()
     overrides = {**SHARED_MACHINE_OVERRIDES, "loop.realtime.cpu_dma_latency_us": 0}
     cfg = load_config(ROOT / "config" / "cpea.yaml", overrides)
     daemon = Daemon(cfg, "loopback", f"sea-rt-{os.getpid()}", sim=True, socket_path=str(tmp_path / "s"))
@@ -39,9 +33,9 @@ def test_daemon_holds_the_cpu_latency_request_while_running(
             time.sleep(0.01)
         assert daemon.rt_report is not None
         assert daemon.rt_report.steps["cpu_dma_latency"] == "ok"
-        assert _effective_latency_us() == 0
+        assert effective_cpu_latency_us() == 0
         assert "cpu_dma_latency=ok" in caplog.text  # said at start, with the other steps
     finally:
         daemon.stop()
     assert daemon.rt_report.latency_fd is None
-    assert _effective_latency_us() == before
+    assert effective_cpu_latency_us() == before

@@ -75,6 +75,12 @@ def hold_cpu_latency(us: int, path: str = CPU_DMA_LATENCY) -> tuple[int | None, 
     return fd, "ok"
 
 
+def effective_cpu_latency_us(path: str = CPU_DMA_LATENCY) -> int:
+    """The machine's current CPU-latency bound [us]: the tightest request held by anyone."""
+    with open(path, "rb") as f:
+        return int(struct.unpack("=i", f.read(4))[0])
+
+
 def _libc() -> ctypes.CDLL | None:
     name = ctypes.util.find_library("c")
     try:
