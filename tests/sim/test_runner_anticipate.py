@@ -3,8 +3,6 @@ frame is due, and never polling past its window."""
 
 from __future__ import annotations
 
-import sys
-import threading
 import time
 
 import can
@@ -14,43 +12,58 @@ from sea_daemon.sim.loopback import LoopbackBus
 from sea_daemon.sim.runner import _anticipate
 
 
+class _FrameOnPoll:
+    """A bus whose frame arrives on its `n`-th non-blocking poll: no thread, no timing."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.polls = 0
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        if timeout:
+            return None  # the wait before the window: nothing yet
+        self.polls += 1
+        return can.Message(arbitration_id=0x80, data=b"") if self.polls >= self.n else None
+
+
 def test_a_frame_that_comes_in_the_window_is_taken_at_once() -> None:
+    # a timer thread sending 0.5 ms before the window closed missed it when the machine stalled
     clock = MonotonicClock()
-    host, board = LoopbackBus("anticipate-1"), LoopbackBus("anticipate-1")
-    # the sender is a thread here: let it have the GIL while the poll spins (the daemon sets
-    # 200 us too; across processes, as `sea daemon --sim` runs it, there is no GIL to share)
-    interval = sys.getswitchinterval()
-    sys.setswitchinterval(1e-4)
-    try:
-        now = clock.now()
-        expected = now + 0.01
-        timer = threading.Timer(0.0095, lambda: host.send(can.Message(arbitration_id=0x80, data=b"")))
-        timer.start()
-        frame = _anticipate(board, clock, now, expected, 0.002, now + 1.0)
-        taken = clock.now()
-        timer.join()
-    finally:
-        sys.setswitchinterval(interval)
-        host.shutdown()
-        board.shutdown()
+    bus = _FrameOnPoll(4)
+    now = clock.now()
+    margin = 5.0  # the window is [now, now + 10 s]: only the frame can end the poll early
+    frame = _anticipate(bus, clock, now, now + margin, margin, now + 100.0)  # type: ignore[arg-type]
+    taken = clock.now()
     assert frame is not None and frame.arbitration_id == 0x80
-    assert taken - now < expected - now + 0.002  # not held until the window closes
+    assert bus.polls == 4  # taken on the poll it came, not held until the window closes
+    assert taken - now < margin
+
+
+class _SteppedTime:
+    """A clock and an empty bus on one simulated time line: a blocking `recv` sleeps its timeout,
+    a poll costs `poll_s`. The poll's end is then exact, whatever the machine does."""
+
+    def __init__(self, poll_s: float = 1e-5) -> None:
+        self.t = 0.0
+        self.poll_s = poll_s
+
+    def now(self) -> float:
+        return self.t
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        self.t += timeout if timeout else self.poll_s
+        return None
 
 
 def test_no_frame_ends_the_poll_at_the_window_or_the_next_timer() -> None:
-    clock = MonotonicClock()
-    board = LoopbackBus("anticipate-2")
-    try:
-        now = clock.now()
-        assert _anticipate(board, clock, now, now + 0.01, 0.002, now + 1.0) is None
-        window = clock.now() - now
-        now = clock.now()
-        assert _anticipate(board, clock, now, now + 0.01, 0.005, now + 0.011) is None
-        to_timer = clock.now() - now
-    finally:
-        board.shutdown()
-    assert 0.012 - 1e-3 <= window < 0.05  # expected + margin, then back to the usual wait
-    assert 0.011 - 1e-3 <= to_timer < 0.05  # the next board timer comes first
+    line = _SteppedTime()
+    assert _anticipate(line, line, 0.0, 0.010, 0.002, 1.0) is None  # type: ignore[arg-type]
+    window = line.now()
+    line.t = 0.0
+    assert _anticipate(line, line, 0.0, 0.010, 0.005, 0.011) is None  # type: ignore[arg-type]
+    to_timer = line.now()
+    assert 0.012 <= window < 0.012 + 2 * line.poll_s  # expected + margin, then the usual wait
+    assert 0.011 <= to_timer < 0.011 + 2 * line.poll_s  # the next board timer comes first
 
 
 def test_polling_costs_only_the_window() -> None:
