@@ -39,6 +39,9 @@ from sea_daemon.protocol.codec import load_codec
 from sea_daemon.protocol.messages import DriveCmd, DriveState, DriveStatus, FaultCode
 from sea_daemon.service.lockstep import Lockstep
 
+#: Output torque [N m] the daemon holds when it is killed.
+TARGET = 2.0
+
 #: Step + ramp in the paper's time [s]; stretched by TIME_SCALE in the guest (20 s there).
 PROFILE: dict[str, Any] = {
     "name": "vcan-step-ramp",
@@ -126,12 +129,19 @@ def _watchdog_line(log: str) -> re.Match[str] | None:
     )
 
 
-def _commanding(c: Client) -> dict[str, Any] | None:
-    """The status once the drive is ENABLED and torque commanded, or once the attempt is lost."""
+def _commanding(c: Client, target: float) -> dict[str, Any] | None:
+    """The status once the drive is ENABLED and the loop has settled on `target` [N m] (estimate
+    and command both near it), or once the attempt is lost. A kill in the step's transient can
+    catch a command swinging low (the emulated loop runs at 50 Hz with 20-70 ms stalls): CI once
+    saw 0.38 N m as the last command after a status that read more than 0.5."""
     st = c.status()
     tel = st.get("telemetry") or {}
     lost = st["trip"] is not None or st["lifecycle"] not in ("active", "activating")
-    go = tel.get("drive_state") == DriveState.ENABLED and tel.get("tau_cmd", 0.0) > 0.5
+    settled = (
+        abs(tel.get("tau_hat", 0.0) - target) < 0.2 * target
+        and abs(tel.get("tau_cmd", 0.0) - target) < 0.5 * target
+    )
+    go = tel.get("drive_state") == DriveState.ENABLED and settled
     return st if lost or go else None
 
 
@@ -165,8 +175,8 @@ def test_sigkill_daemon_drive_zeroes_torque_within_watchdog(bench: Bench, tmp_pa
             with candump(bench.channel, tmp_path / "kill.log", "102:7FF,080:7FF,701:7FF,282:7FF") as frames:
                 with d.client() as c:
                     c.enable()
-                    c.set_torque(2.0, 60.0)
-                    st = wait_for(partial(_commanding, c), 20 * SLOW, "torque", (d.proc, sim))
+                    c.set_torque(TARGET, 60.0)
+                    st = wait_for(partial(_commanding, c, TARGET), 20 * SLOW, "torque", (d.proc, sim))
                 if st["trip"] is not None or st["lifecycle"] != "active":
                     print(f"attempt {attempts}: lost before the kill: {st['trip']} {st['events'][-3:]}")
                     continue
@@ -188,7 +198,7 @@ def test_sigkill_daemon_drive_zeroes_torque_within_watchdog(bench: Bench, tmp_pa
     last_frame, last_cmd = cmds[-1]
     assert isinstance(last_cmd, DriveCmd)
     assert last_cmd.enable == 1 and last_cmd.watchdog_ms == watchdog_ms, last_cmd
-    assert last_cmd.torque_cmd * 100 > 0.5, last_cmd  # motor side, N 100: output side > 0.5 N m
+    assert last_cmd.torque_cmd * 100 > 0.25 * TARGET, last_cmd  # motor side, N 100: output side
     host = [f for f in frames if f.can_id in (0x102, 0x080, 0x701)]
     assert host[-1].t <= t_dead, "a frame of the dead daemon after its death"
     statuses = [
@@ -203,6 +213,7 @@ def test_sigkill_daemon_drive_zeroes_torque_within_watchdog(bench: Bench, tmp_pa
     assert s_fault.fault_code == FaultCode.WATCHDOG and s_fault.current_meas == 0.0, s_fault
     before = [s for f, s in statuses if f.t < f_fault.t]
     assert all(isinstance(s, DriveStatus) and s.state == DriveState.ENABLED for s in before), before
+    assert before and isinstance(before[-1], DriveStatus) and before[-1].current_meas > 0.0, before
     after = [s for f, s in statuses if f.t >= f_fault.t]
     assert all(isinstance(s, DriveStatus) and s.current_meas == 0.0 for s in after), after
 
@@ -213,8 +224,9 @@ def test_sigkill_daemon_drive_zeroes_torque_within_watchdog(bench: Bench, tmp_pa
     assert watchdog_ms - 0.1 <= (t_zero - t_valid) * 1e3 <= watchdog_ms + 0.1, m[0]
     dt_bus = f_fault.t - last_frame.t
     print(
-        f"SIGKILL (attempt {attempts}): sim clock: torque zero {gap_ms:.3f} ms after the last valid "
-        f"DRIVE_CMD, noticed "
+        f"SIGKILL (attempt {attempts}): last DRIVE_CMD {last_cmd.torque_cmd * 100:.2f} N m output "
+        f"side, drive current {before[-1].current_meas:.3f} A; sim clock: torque zero "
+        f"{gap_ms:.3f} ms after the last valid DRIVE_CMD, noticed "
         f"{(t_noticed - t_zero) * 1e3:.1f} ms later; candump: FAULT status {dt_bus * 1e3:.1f} ms "
         f"after the last DRIVE_CMD"
     )
