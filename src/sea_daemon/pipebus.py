@@ -88,6 +88,10 @@ class PipeBus(can.BusABC):
                 f"sea_pipe channel {channel!r} already has both ends open (two other processes)"
             )
         self._sock.setblocking(False)
+        # readiness without an exception: an empty recv raises BlockingIOError, which costs the
+        # daemon's cycle (whose drain usually finds nothing after the read-ahead) 3-5 us cold
+        self._readable = select.poll()
+        self._readable.register(self._sock.fileno(), select.POLLIN)
         self._peer = _address(channel, 1 - self.end)
         self._connected = False
         self._open = True
@@ -232,7 +236,8 @@ class PipeBus(can.BusABC):
             recv = self._sock.recv
             size = FRAME.size
             message = self._message
-            while len(out) < max_frames:
+            readable = self._readable.poll
+            while len(out) < max_frames and readable(0):
                 try:
                     packet = recv(size * MAX_BATCH)
                 except (BlockingIOError, InterruptedError):
