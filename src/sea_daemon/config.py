@@ -233,6 +233,14 @@ class ApiConfig:
     token: str = spec("", "token required on TCP")
     telemetry_max_hz: float = spec(1000.0, "highest telemetry rate a client may ask", "Hz", lo=1)
     max_clients: int = spec(64, "concurrent clients", lo=1, hi=1024)
+    loop_guard_us: float = spec(
+        200.0,
+        "the server starts a request, a flush or a telemetry batch only this long or longer "
+        "before the loop wakes, else waits for the cycle to end (the GIL); 0: never waits",
+        "us",
+        lo=0,
+        hi=2000,
+    )
 
 
 @dataclass(frozen=True, slots=True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import threading
 
 import pytest
@@ -96,3 +97,81 @@ def test_read_ahead_is_skipped_after_an_oversleep(monkeypatch: pytest.MonkeyPatc
     assert len(calls) < len(deadlines)  # the overslept waits read nothing ahead
     for c in calls:  # and whatever was read ahead was read before its cycle's deadline
         assert c < min(d for d in deadlines if d > c - 1e-9)
+
+
+def _monotonic() -> float:
+    import time
+
+    return time.monotonic_ns() * 1e-9
+
+
+def _unstarted_loop(rate_hz: float, spin_s: float = 0.001) -> FixedRateLoop:
+    from sea_daemon.runtime.clock import MonotonicClock
+
+    return FixedRateLoop(lambda now, period: None, rate_hz, MonotonicClock(), spin_s=spin_s)
+
+
+def test_give_way_returns_at_once_far_from_the_next_wake_up() -> None:
+    dut = _unstarted_loop(2.0)
+    assert dut.give_way(0.0002) == 0.0  # not running: next_deadline is inf
+    dut.next_deadline = _monotonic() + 0.2  # wakes at 0.199 s, far more than 0.2 ms away
+    assert dut.give_way(0.0002) == 0.0
+
+
+def test_give_way_waits_from_the_window_before_the_deadline_until_the_cycle_ends() -> None:
+    """Within spin + work of the deadline the caller sleeps until the loop publishes its next
+    deadline (what the loop does when a cycle ends), not for the two-period cap."""
+    import time
+
+    dut = _unstarted_loop(2.0)  # period 0.5 s: the cap (1 s) is far from the 50 ms below
+    deadline = _monotonic() + 0.0005  # inside 1 ms spin + 0.2 ms
+    dut.next_deadline = deadline
+
+    def cycle_ends() -> None:
+        time.sleep(0.05)
+        dut.next_deadline = deadline + dut.period
+
+    threading.Thread(target=cycle_ends).start()
+    waited = dut.give_way(0.0002)
+    assert dut.next_deadline == deadline + dut.period
+    assert 0.05 <= waited < 0.9, waited
+
+
+def test_give_way_window_is_at_most_half_a_period() -> None:
+    """At a high rate the window before a wake-up is capped at half the period, so another
+    thread always has the other half: with 2.2 ms of spin + work asked at 2 kHz, a deadline
+    2 ms away is outside the window (0.25 ms), while at 10 Hz the same is inside it."""
+    fast = _unstarted_loop(2000.0, spin_s=0.0002)
+    fast.next_deadline = _monotonic() + 0.002
+    assert fast.give_way(0.002) == 0.0
+    slow = _unstarted_loop(10.0, spin_s=0.0002)
+    slow.next_deadline = _monotonic() + 0.002
+    threading.Timer(0.01, lambda: setattr(slow, "next_deadline", math.inf)).start()
+    assert slow.give_way(0.002) >= 0.01
+
+
+def test_give_way_gives_up_after_two_periods_of_a_loop_that_does_not_end_its_cycle() -> None:
+    dut = _unstarted_loop(20.0)  # period 50 ms
+    dut.next_deadline = _monotonic()  # the cycle "runs" and never ends
+    waited = dut.give_way(0.0002)
+    assert waited >= 2 * dut.period - 0.001, waited
+
+
+def test_give_way_never_waits_on_a_simulated_clock() -> None:
+    dut = FixedRateLoop(lambda now, period: None, 1000.0, SimClock(), spin_s=0.001)
+    dut.next_deadline = 0.0  # in its cycle, on a clock that only moves when advanced
+    assert dut.give_way(0.0002) == 0.0
+
+
+def test_loop_publishes_each_next_deadline_and_inf_once_stopped() -> None:
+    clock = SimClock()
+    seen: list[float] = []
+    dut = FixedRateLoop(lambda now, period: None, 1000.0, clock, spin_s=0.0, disable_gc=False)
+
+    def cycle(now: float, period: float) -> None:
+        seen.append(dut.next_deadline)  # during the cycle: the deadline it runs
+
+    dut.cycle = cycle
+    dut.run(threading.Event(), max_cycles=3)
+    assert seen == pytest.approx([0.0, 0.001, 0.002])
+    assert dut.next_deadline == float("inf")

@@ -428,6 +428,63 @@ def test_a_client_that_stops_reading_telemetry_does_not_disturb_the_loop(daemon:
     assert p99_l < max(4.0 * p99_b, p99_b + 5000.0), (p99_b, p99_l)
 
 
+def _share_started_in_cycles(daemon: Daemon, monkeypatch: pytest.MonkeyPatch, pings: int) -> float:
+    """Send `pings` back to back; the share of them the server started handling inside one of
+    the loop's windows: from spin + guard before a deadline to the end of that cycle (its
+    deadline plus lateness plus work, from the telemetry)."""
+    api, engine, loop = daemon.api, daemon.engine, daemon.loop
+    assert api is not None and engine is not None and loop is not None
+    starts: list[float] = []
+    handle = api.handle_line
+
+    def timed(line: bytes, client: Any = None) -> bytes:
+        starts.append(time.monotonic_ns() * 1e-9)
+        return handle(line, client)
+
+    monkeypatch.setattr(api, "handle_line", timed)
+    cursor = engine.telemetry.cursor(from_now=True)
+    with _client(daemon) as c:
+        for _ in range(pings):
+            c.call("ping")
+    rows = cursor.read()
+    monkeypatch.undo()
+    col = {name: FIELDS.index(name) for name in ("t", "lateness_us", "work_us")}
+    t = np.array([r[col["t"]] for r in rows])
+    ends = t + np.array([r[col["lateness_us"]] + r[col["work_us"]] for r in rows]) * 1e-6
+    lead = min(loop.spin_s + api.cfg.api.loop_guard_us * 1e-6, 0.5 * loop.period)
+    x = np.array(starts[1:])  # the first may have waited in select across the cursor's start
+    k = np.searchsorted(t, x + lead)  # the first deadline whose window opens after x
+    k = np.clip(k, 0, len(t) - 1)
+    inside = (x >= t[k] - lead) & (x <= ends[k])
+    prev = np.clip(k - 1, 0, len(t) - 1)
+    inside |= (x >= t[prev] - lead) & (x <= ends[prev])
+    return float(np.mean(inside))
+
+
+def test_the_server_starts_requests_between_the_loops_cycles(
+    daemon: Daemon, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The API thread shares the GIL with the loop: it starts no request from spin + guard before
+    the loop wakes to the end of the cycle (`api.loop_guard_us`), so a client never delays a
+    cycle. With the guard off, about as many requests start inside those windows as the windows
+    take of the period (the same measure, shown able to see them)."""
+    assert daemon.api is not None
+    guard = daemon.api.loop_guard_s
+    try:
+        daemon.api.loop_guard_s = 0.0
+        unguarded = _share_started_in_cycles(daemon, monkeypatch, 400)
+        daemon.api.loop_guard_s = guard
+        gave_way = daemon.api.gave_way_s
+        guarded = _share_started_in_cycles(daemon, monkeypatch, 400)
+    finally:
+        daemon.api.loop_guard_s = guard
+    print(f"requests started inside the loop's windows: {guarded:.1%} giving way, {unguarded:.1%} not")
+    assert daemon.api.gave_way_s > gave_way  # it did wait
+    # a few may still start inside: the thread can be preempted between its look and the start
+    assert guarded <= 0.03, (guarded, unguarded)
+    assert unguarded > 2 * guarded, (guarded, unguarded)
+
+
 def test_recording_writes_loadable_telemetry(daemon: Daemon) -> None:
     with _client(daemon) as c:
         rec = c.record_start("t1")

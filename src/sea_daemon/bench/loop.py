@@ -395,15 +395,30 @@ def max_rate(
     return {"hz": best["daemon"], "bare_hz": best["bare"], "rates": rates, "threshold": MAX_MISS_RATE}
 
 
+#: The GIL windows, interleaved: no clients, then each load with the server giving way to the
+#: loop (`api.loop_guard_us`, the default) and without (suffix UNGUARDED), in the same daemon.
+UNGUARDED = "_unguarded"
+GIL_WINDOWS = (
+    "idle",
+    "status",
+    "ping",
+    "telemetry",
+    "status" + UNGUARDED,
+    "ping" + UNGUARDED,
+    "telemetry" + UNGUARDED,
+)
+
+
 def gil_and_api(
     mode: Mode, cfg: Config, workdir: Path, load: ApiLoad
 ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Loop lateness at 1 kHz with 0 clients vs N busy client processes (issue 5's GIL question)
-    and the API's round trips and telemetry throughput, all against one daemon."""
+    """Loop lateness at 1 kHz with 0 clients vs N busy client processes (issue 5's GIL question),
+    with the server giving way to the loop and without, and the API's round trips and
+    telemetry throughput, all against one daemon."""
     n = len(load.procs)
     windows: dict[str, list[Block]] = {}
     calls: dict[str, list[float]] = {}
-    tel: list[dict[str, Any]] = []
+    tel: dict[str, list[dict[str, Any]]] = {}
     run_s = mode.gil_block_s + 0.6
     with running_daemon(cfg, 1000.0, workdir) as daemon:
         assert daemon.api is not None
@@ -413,21 +428,30 @@ def gil_and_api(
         for op in ("status", "ping", "set_torque"):
             r = load.call(f"rtt {path} {mode.api_calls} {op}", [0])[0]
             api[op] = r
+        guard = daemon.api.loop_guard_s
         for _ in range(mode.gil_blocks):
-            for name in ("idle", "status", "ping", "telemetry"):
+            for name in GIL_WINDOWS:
+                op = name.removesuffix(UNGUARDED)
+                daemon.api.loop_guard_s = 0.0 if name.endswith(UNGUARDED) else guard
                 ids: list[int] = []
-                if name in ("status", "ping"):
-                    ids = load.send(f"busy {path} {run_s} {name}")
-                elif name == "telemetry":
+                if op in ("status", "ping"):
+                    ids = load.send(f"busy {path} {run_s} {op}")
+                elif op == "telemetry":
                     ids = load.send(f"telemetry {path} {run_s} 1000")
                 block = daemon_window(daemon, mode.gil_block_s, warmup=0.3)
                 windows.setdefault(name, []).append(block)
                 replies = load.replies(ids)
-                if name in ("status", "ping"):
+                if op in ("status", "ping"):
                     calls.setdefault(name, []).append(sum(r["calls_per_s"] for r in replies))
-                elif name == "telemetry":
-                    tel.extend(replies)
-    gil: dict[str, Any] = {"clients": n, "sim": SIM_PLACEMENT, "window_s": mode.gil_block_s}
+                elif op == "telemetry":
+                    tel.setdefault(name, []).extend(replies)
+        daemon.api.loop_guard_s = guard
+    gil: dict[str, Any] = {
+        "clients": n,
+        "sim": SIM_PLACEMENT,
+        "window_s": mode.gil_block_s,
+        "loop_guard_us": cfg.api.loop_guard_us,
+    }
     for name, blocks in windows.items():
         s = summarize(blocks)
         entry = {
@@ -444,13 +468,13 @@ def gil_and_api(
         if name in calls:
             entry["requests_per_s"] = float(np.mean(calls[name]))
         windows_s = sum(b.seconds for b in blocks)
-        if name == "telemetry" and tel:
-            entry["records_per_s_per_client"] = float(np.mean([t["records_per_s"] for t in tel]))
-            entry["dropped"] = int(sum(t["dropped"] for t in tel))
+        if name in tel:
+            entry["records_per_s_per_client"] = float(np.mean([t["records_per_s"] for t in tel[name]]))
+            entry["dropped"] = int(sum(t["dropped"] for t in tel[name]))
         entry["seconds"] = windows_s
         gil[name] = entry
     idle = gil["idle"]["miss_rate"]
-    for name in ("status", "ping", "telemetry"):
+    for name in GIL_WINDOWS[1:]:
         m = gil[name]["miss_rate"]
         gil[name]["miss_rate_vs_idle"] = m / idle if idle > 0 else (1.0 if m == 0 else math.inf)
     result = {

@@ -248,12 +248,14 @@ def table_rows(r: dict[str, Any]) -> list[tuple[str, str, str, str, str]]:
         )
     if gil := r.get("gil"):
         idle, busy = gil.get("idle", {}), gil.get("status", {})
+        unguarded = gil.get("status_unguarded", {})
         rows.append(
             (
                 f"loop at 1 kHz with {gil['clients']} busy API clients (GIL)",
                 f"no clients: miss {_pct(idle.get('miss_rate'))}, p99 {_f(idle.get('lateness_p99_us'))} us",
                 f"status clients: miss {_pct(busy.get('miss_rate'))}, "
-                f"p99 {_f(busy.get('lateness_p99_us'))} us",
+                f"p99 {_f(busy.get('lateness_p99_us'))} us (server not giving way: "
+                f"{_pct(unguarded.get('miss_rate'))}, {_f(unguarded.get('lateness_p99_us'))} us)",
                 "report (issue 5)",
                 "report",
             )
@@ -360,6 +362,11 @@ def _loop_tables(r: dict[str, Any]) -> list[str]:
             f"## The API thread and the loop (GIL): 1 kHz, {gil['clients']} client processes, "
             f"{_f(gil['window_s'])} s windows interleaved",
             "",
+            "The server gives way to the loop (`api.loop_guard_us` "
+            f"{_f(gil.get('loop_guard_us'), 0)} us: no request started that close to the loop's "
+            "wake-up, or during its cycle); the last three rows are the same loads with that off, "
+            "in the same daemon.",
+            "",
             "| clients doing | miss rate | overruns | lateness p50 / p99 / max [us] | work p99 / max [us] "
             "| load served |",
             "|---|---|---|---|---|---|",
@@ -369,6 +376,9 @@ def _loop_tables(r: dict[str, Any]) -> list[str]:
             ("status", "`status` back to back"),
             ("ping", "`ping` back to back"),
             ("telemetry", "telemetry at 1 kHz"),
+            ("status_unguarded", "`status` back to back, not giving way"),
+            ("ping_unguarded", "`ping` back to back, not giving way"),
+            ("telemetry_unguarded", "telemetry at 1 kHz, not giving way"),
         ):
             w = gil.get(name)
             if not w:

@@ -29,6 +29,9 @@ from sea_daemon.runtime.clock import Clock
 
 CycleFn = Callable[[float, float], None]
 
+#: How often a thread giving way looks again whether a cycle that ran long has ended [s].
+GIVE_WAY_POLL_S = 20e-6
+
 
 @dataclass(frozen=True, slots=True)
 class Distribution:
@@ -141,6 +144,9 @@ class FixedRateLoop:
         self.spin_s = spin_s
         self.stats = stats or LoopStats()
         self.disable_gc = disable_gc
+        self._real_clock = _is_real(clock)
+        #: The deadline the loop is waiting for or running the cycle of [s]; inf when not running.
+        self.next_deadline = math.inf
 
     def run(self, stop: threading.Event, max_cycles: int | None = None) -> None:
         """The loop proper; returns when `stop` is set or after `max_cycles`."""
@@ -154,6 +160,7 @@ class FixedRateLoop:
             gc.disable()
         try:
             deadline = clock.now()
+            self.next_deadline = deadline
             n = 0
             while not stop.is_set():
                 self._read_ahead_s = 0.0
@@ -175,9 +182,38 @@ class FixedRateLoop:
                     deadline += skipped * period
                 else:
                     stats.consecutive_overruns = 0
+                self.next_deadline = deadline  # the cycle has ended (give_way looks at it)
         finally:
+            self.next_deadline = math.inf
             if self.disable_gc and gc_was:
                 gc.enable()
+
+    def give_way(self, work_s: float) -> float:
+        """Called by another thread of this process before up to `work_s` [s] of Python: when the
+        loop wakes within that time, or is in its cycle, sleep (the GIL released) until the cycle
+        has ended, at most two periods; returns the time waited [s].
+
+        Python threads share one GIL: a thread holding it when the loop wakes delays the cycle by
+        up to the switch interval, and each system call in the cycle (every send and receive
+        releases the GIL) is another chance for it to take the GIL back. Serving in the gaps
+        between cycles keeps the loop's timing as if it were alone (`sea bench`, API part).
+        The window before a wake-up is `spin_s + work_s`, at most half a period, so the other
+        thread always has the rest. It sleeps to the cycle's expected end (the deadline plus the
+        last cycle's work) rather than being woken by the loop, which measured worse (a queue
+        put by the loop: lateness p99 34-38 us under a `status` flood, against 1-3 us so)."""
+        if not self._real_clock:
+            return 0.0
+        d = self.next_deadline
+        start = time.monotonic_ns() * 1e-9
+        if start < d - min(self.spin_s + work_s, 0.5 * self.period):
+            return 0.0
+        now = start
+        limit = start + 2.0 * self.period
+        expected_end = d + self.stats.last_work
+        while self.next_deadline == d and now < limit:
+            time.sleep(max(expected_end - now, 0.0) + GIVE_WAY_POLL_S)
+            now = time.monotonic_ns() * 1e-9
+        return now - start
 
     def _wait(self, deadline: float) -> None:
         """Sleep to `spin_s` before the deadline, then spin (sleep only on a simulated clock)."""

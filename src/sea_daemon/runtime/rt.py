@@ -89,15 +89,23 @@ def _libc() -> ctypes.CDLL | None:
         return None
 
 
+def set_timer_slack(ns: int, libc: ctypes.CDLL | None = None) -> str:
+    """Timer slack of the calling thread [ns]: its sleeps wake this close to their deadline
+    even under SCHED_OTHER (the kernel's default is 50 us). "ok" or the error."""
+    libc = libc or _libc()
+    if libc is None:
+        return "no libc"
+    rc = libc.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0)
+    return "ok" if rc == 0 else os.strerror(ctypes.get_errno())
+
+
 def apply_realtime(cfg: RealtimeConfig, thread_level: bool = True) -> RealtimeReport:
     """Apply the real-time settings to the calling thread (and process for mlockall)."""
     report = RealtimeReport()
     steps = report.steps
     libc = _libc()
-    # timer slack: makes sleeps wake close to their deadline even under SCHED_OTHER
     if libc is not None and cfg.timer_slack_ns > 0:
-        rc = libc.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(cfg.timer_slack_ns), 0, 0, 0)
-        steps["timer_slack"] = "ok" if rc == 0 else os.strerror(ctypes.get_errno())
+        steps["timer_slack"] = set_timer_slack(cfg.timer_slack_ns, libc)
     if cfg.cpu_affinity:
         try:
             os.sched_setaffinity(0, set(cfg.cpu_affinity))

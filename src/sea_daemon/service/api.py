@@ -41,7 +41,8 @@ from sea_daemon.devices.actuator import Lifecycle
 from sea_daemon.errors import ApiError, ConfigError, SeaError
 from sea_daemon.profiles import ProfileMetrics, profile_from_mapping
 from sea_daemon.protocol.messages import DriveState
-from sea_daemon.runtime.loop import Distribution, LoopStats
+from sea_daemon.runtime.loop import Distribution, FixedRateLoop, LoopStats
+from sea_daemon.runtime.rt import set_timer_slack
 from sea_daemon.service import wire
 from sea_daemon.service.engine import ESTIMATORS, Engine, Request
 from sea_daemon.service.recorder import CanRing, Recorder, run_directory
@@ -66,6 +67,9 @@ ENGINE_REPLY_TIMEOUT_S = 1.0
 #: Closing a recording (the writer finishing its backlog) may take this long [s].
 RECORDING_STOP_TIMEOUT_S = 60.0
 TOKEN_MIN_LENGTH = 16
+#: The server thread's timer slack [ns] while it gives way to the loop: its sleeps to a
+#: cycle's end wake within this of the time asked (the kernel's default slack is 50 us).
+GIVE_WAY_TIMER_SLACK_NS = 1000
 #: A profile may inject at most this fraction of limits.deflection_max as measurement error.
 INJECT_FRACTION_OF_DEFLECTION = 0.25
 LOOPBACK_HOST = "127.0.0.1"
@@ -162,6 +166,7 @@ class ApiServer:
         socket_path: str | None = None,
         can_ring: CanRing | None = None,
         calibration_id: str = "",
+        loop: FixedRateLoop | None = None,
     ) -> None:
         if cfg.api.tcp_port and len(cfg.api.token) < TOKEN_MIN_LENGTH:
             raise ConfigError(
@@ -176,6 +181,11 @@ class ApiServer:
         self.path = socket_path or cfg.api.socket_path or default_socket_path()
         self.can_ring = can_ring
         self.calibration_id = calibration_id
+        # Python work only in the gaps between the loop's cycles (FixedRateLoop.give_way);
+        # loop_guard_s 0 turns it off (the benchmark flips it to measure both ways)
+        self.loop = loop
+        self.loop_guard_s = cfg.api.loop_guard_us * 1e-6
+        self.gave_way_s = 0.0  # time spent waiting for cycles to end [s]
         self.selector = selectors.DefaultSelector()
         self.clients: dict[int, Client] = {}
         self.recorder: Recorder | None = None
@@ -293,6 +303,8 @@ class ApiServer:
     def serve(self) -> None:
         """Multiplex clients until stopped; a bug in one turn is logged, never fatal to the API."""
         busy: list[Client] = []
+        if self.loop is not None and self.loop_guard_s > 0.0:
+            set_timer_slack(GIVE_WAY_TIMER_SLACK_NS)  # give_way sleeps to a cycle's end
         while not self._stop.is_set():
             try:
                 busy = self._turn(busy)
@@ -303,7 +315,9 @@ class ApiServer:
 
     def _turn(self, busy: list[Client]) -> list[Client]:
         """One turn: socket events, left-over lines, answers from the loop, telemetry."""
-        for key, mask in self.selector.select(timeout=0.0 if busy else 0.01):
+        events = self.selector.select(timeout=0.0 if busy else 0.01)
+        for key, mask in events:
+            self._give_way()
             if key.data == "wake":
                 self._woken = False
                 with contextlib.suppress(BlockingIOError, OSError):
@@ -321,6 +335,7 @@ class ApiServer:
             if not client.closing:
                 self._process_lines(client)
         busy = [c for c in self.clients.values() if self._has_lines(c)]
+        self._give_way()
         self._complete_pending()
         self._push_telemetry()
         if self.recorder is not None and self._stopping is None:
@@ -431,6 +446,7 @@ class ApiServer:
             line = bytes(client.inbuf[:nl])
             del client.inbuf[: nl + 1]
             if line.strip():
+                self._give_way()
                 reply = self.handle_line(line, client)
                 if reply:
                     self._send(client, reply)
@@ -845,6 +861,8 @@ class ApiServer:
                 "errors": self.errors,
                 "auth_failures": self.auth_failures,
                 "tcp_port": self.tcp_port or None,
+                "loop_guard_us": self.loop_guard_s * 1e6 if self.loop is not None else 0.0,
+                "gave_way_s": self.gave_way_s,
                 "subscribers": [
                     {"transport": c.transport, "rate_hz": e.rate_hz / c.decimation, "dropped": c.dropped}
                     for c in self.clients.values()
@@ -885,11 +903,17 @@ class ApiServer:
 
     # -- output ----------------------------------------------------------------------------------
 
+    def _give_way(self) -> None:
+        """Before a stretch of Python work: wait while the loop is about to wake or in its cycle."""
+        if self.loop is not None and self.loop_guard_s > 0.0:
+            self.gave_way_s += self.loop.give_way(self.loop_guard_s)
+
     def _push_telemetry(self) -> None:
         for client in list(self.clients.values()):
             cur = client.cursor
             if cur is None or client.closing:
                 continue
+            self._give_way()
             lost_before = cur.lost
             records = cur.read(TELEMETRY_BATCH_MAX * client.decimation)
             client.dropped += (cur.lost - lost_before) // client.decimation

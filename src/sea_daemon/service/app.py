@@ -189,7 +189,7 @@ class Daemon:
             time.sleep(0.01)
         if engine.actuator.state is not Lifecycle.INACTIVE:
             raise DeviceError(f"boards not ready: {engine.actuator.error or engine.actuator.state.value}")
-        self.api = ApiServer(engine, cfg, self.socket_path, can_ring, self.calibration_id)
+        self.api = ApiServer(engine, cfg, self.socket_path, can_ring, self.calibration_id, self.loop)
         self.api.start()
         sd_notify("READY=1")
         log.info(
