@@ -204,16 +204,17 @@ class FixedRateLoop:
         if not self._real_clock:
             return 0.0
         d = self.next_deadline
-        start = time.monotonic_ns() * 1e-9
+        now = self.clock.now
+        start = now()
         if start < d - min(self.spin_s + work_s, 0.5 * self.period):
             return 0.0
-        now = start
+        t = start
         limit = start + 2.0 * self.period
         expected_end = d + self.stats.last_work
-        while self.next_deadline == d and now < limit:
-            time.sleep(max(expected_end - now, 0.0) + GIVE_WAY_POLL_S)
-            now = time.monotonic_ns() * 1e-9
-        return now - start
+        while self.next_deadline == d and t < limit:
+            time.sleep(max(expected_end - t, 0.0) + GIVE_WAY_POLL_S)
+            t = now()
+        return t - start
 
     def _wait(self, deadline: float) -> None:
         """Sleep to `spin_s` before the deadline, then spin (sleep only on a simulated clock)."""
@@ -221,7 +222,7 @@ class FixedRateLoop:
         remaining = deadline - clock.now()
         if remaining <= 0:
             return
-        if self.spin_s <= 0 or not _is_real(clock):
+        if self.spin_s <= 0 or not self._real_clock:
             clock.sleep_until(deadline)
             return
         coarse = remaining - self.spin_s
