@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import pickle
+import time
 from pathlib import Path
 
 import numpy as np
@@ -52,9 +54,16 @@ def test_every_segment_kind_renders() -> None:
     assert ref[199] == pytest.approx(2.0 * 99 / 100)
     sine = ref[200:1200]
     assert sine.max() == pytest.approx(3.0, abs=1e-3) and sine.min() == pytest.approx(-3.0, abs=1e-3)
-    assert np.max(np.abs(ref[3200:4200])) == pytest.approx(0.5)
-    assert np.max(np.abs(ref[2200:3200])) == pytest.approx(2.0)
+    assert set(ref[3200:4200]) == {0.5, -0.5}  # prbs: +-amplitude (PRBS-31 bits since the plan)
+    # multisine: each of the 3 components has amplitude / 3 (it used to be scaled to a peak of
+    # exactly 2.0 by rendering the whole segment), so it stays within the amplitude by construction
+    t = np.arange(1000) / 1000.0
+    phases = np.random.default_rng(0).uniform(0, 2 * math.pi, 3)
+    want = 2.0 * sum(np.sin(2 * math.pi * f * t + p) for f, p in zip([1, 3, 7], phases, strict=True)) / 3
+    np.testing.assert_allclose(ref[2200:3200], want, rtol=0, atol=1e-12)
+    assert 1.0 < np.max(np.abs(ref[2200:3200])) <= 2.0
     assert all(math.isfinite(v) for v in ref)
+    assert dut.peak() == 3.0  # the sine's |offset| + |amplitude|, computed without rendering
 
 
 def test_errors_are_collected_with_hints() -> None:
@@ -190,9 +199,10 @@ def test_a_profile_runs_sample_exact_in_the_engine_and_injects_only_into_the_law
     )
     with Lockstep(load_config(overrides={"control.estimator": "dfm"})) as ls:
         ls.bring_up()
-        ref = dut.compile(ls.engine.rate_hz)
+        rate = ls.engine.rate_hz
+        ref = dut.compile(rate)  # played from the same plan the loop plays
         cursor = ls.engine.telemetry.cursor()
-        ls.engine.do_run_profile(dut.name, ref, dut.compile_inject(ls.engine.rate_hz))(ls.now)
+        ls.engine.do_run_profile(dut.name, dut.plan(rate), dut.inject_plans(rate))(ls.now)
         ls.tick(len(ref) + 5)
         rows = cursor.read()
     col = {name: i for i, name in enumerate(FIELDS)}
@@ -204,3 +214,46 @@ def test_a_profile_runs_sample_exact_in_the_engine_and_injects_only_into_the_law
     for r in running:  # the law's DFM saw theta_s + injection; the recorded theta_s is the raw one
         inj = 0.0004 if r[col["profile_cycle"]] >= 50 else 0.0
         assert r[col["tau_dfm"]] == pytest.approx(k_s * (r[col["theta_s"]] + inj), abs=1e-6)
+
+
+BOMB = {
+    "segments": [{"type": "hold", "duration": 5e4}],
+    "inject": {"theta_m": [{"type": "hold", "duration": 5e4, "value": 0}]},
+}
+
+
+def test_validation_never_renders_the_profile() -> None:
+    """Validation, peaks included, costs O(segments): a 5e4 s profile (5e7 samples at 1 kHz)
+    is refused at once, and planning an hour is immediate and small."""
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError, match="total duration 50000 s exceeds"):
+        profile_from_mapping(BOMB, max_torque=20.0, max_inject=0.0015)
+    assert time.perf_counter() - t0 < 0.1
+    hour = {
+        "segments": [
+            {"type": "hold", "duration": 1.0},
+            {"type": "sine", "duration": 3598.0, "amplitude": 3.0, "frequency": 1.0},
+            {"type": "prbs", "duration": 1.0, "amplitude": 1.0, "bit_time": 0.01},
+        ],
+        "inject": {"theta_s": [{"type": "step", "duration": 3600.0, "value": 0.001}]},
+    }
+    t0 = time.perf_counter()
+    profile = profile_from_mapping(hour, max_torque=20.0, max_inject=0.0015)
+    plan, inject = profile.plan(1000.0), profile.inject_plans(1000.0)
+    assert time.perf_counter() - t0 < 0.1
+    assert plan.total == inject["theta_s"].total == 3_600_000
+    assert len(pickle.dumps((plan, inject))) < 2048
+
+
+def test_overflowing_samples_are_refused_at_validation_even_without_a_limit() -> None:
+    with pytest.raises(ConfigError, match="the compiled samples overflow"):
+        profile_from_mapping(
+            {"segments": [{"type": "sine", "duration": 1, "amplitude": 1, "frequency": 1e308}]}
+        )
+    with pytest.raises(ConfigError, match="inject.theta_s: the compiled samples overflow"):
+        profile_from_mapping(
+            {
+                "segments": [{"type": "hold", "duration": 1}],
+                "inject": {"theta_s": [{"type": "ramp", "duration": 1, "start": -1e308, "end": 1e308}]},
+            }
+        )

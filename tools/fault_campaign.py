@@ -255,14 +255,12 @@ def api_on_lockstep(folder: Path, **overrides: Any) -> Iterator[tuple[Any, Any]]
     from sea_daemon.config import load_config
     from sea_daemon.service.api import ApiServer
     from sea_daemon.service.lockstep import Lockstep
-    from sea_daemon.service.recorder import CanRing
 
     cfg = load_config(overrides={"recording.directory": str(folder / "runs"), **overrides})
     dut = Lockstep(cfg)
-    ring = CanRing(4096)
-    dut.engine.on_frames = ring.push
+    link = dut.attach_service()
     dut.bring_up(enable=False)
-    api = ApiServer(dut.engine, cfg, str(folder / "sea.sock"), ring)
+    api = ApiServer(link, cfg, str(folder / "sea.sock"))
     api.start()
     stop = threading.Event()
 

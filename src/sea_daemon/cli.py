@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -150,6 +151,26 @@ def _simple(op: str) -> Any:
     return run
 
 
+def cmd_estop(args: argparse.Namespace) -> int:
+    """E-stop: a datagram straight to the loop (queued behind no client and no service work),
+    then the API's confirmation. Succeeds if either got through."""
+    from sea_daemon.client import DaemonNotRunning
+    from sea_daemon.service.sockpath import default_socket_path, send_estop_datagram
+
+    direct = False
+    if not getattr(args, "tcp", None):
+        direct = send_estop_datagram(args.socket or os.environ.get("SEA_SOCKET") or default_socket_path())
+    try:
+        with _client(args) as c:
+            result = c.call("estop")
+    except (DaemonNotRunning, ApiError) as exc:
+        if not direct:
+            raise
+        result = f"estop (sent to the loop directly; the API did not confirm: {exc})"
+    _print(args, {"result": result, "direct": direct}, str(result))
+    return 0
+
+
 def cmd_enable(args: argparse.Namespace) -> int:
     """Enable the actuator and, unless --wait 0, return only once it is active (or say why not)."""
     with _client(args) as c:
@@ -280,7 +301,7 @@ def cmd_monitor(args: argparse.Namespace) -> int:
     import os
 
     from sea_daemon.monitor.app import run_monitor
-    from sea_daemon.service.api import default_socket_path
+    from sea_daemon.service.sockpath import default_socket_path
 
     if not (0.5 <= args.rate <= 60.0 and 1.0 <= args.telemetry_rate <= 1000.0):
         err_console.print("[bold red]error:[/] --rate must be in 0.5..60 Hz, --telemetry-rate in 1..1000 Hz")
@@ -394,11 +415,11 @@ def build_parser() -> argparse.ArgumentParser:
     client_args(sp)
     for name, op, help_ in (
         ("disable", "disable", "zero torque and disable the drive"),
-        ("estop", "estop", "emergency stop: latch a trip, disable, ESTOP on the bus"),
         ("clear", "clear", "clear a latched trip once its condition is gone"),
         ("stop", "stop_profile", "stop the running profile"),
     ):
         client_args(add(name, _simple(op), help_))
+    client_args(add("estop", cmd_estop, "emergency stop: latch a trip, disable, ESTOP on the bus"))
     sp = add("enable", cmd_enable, "enable the actuator (drive enable handshake) and wait until active")
     sp.add_argument(
         "--wait", type=float, default=2.0, help="seconds to wait for the handshake (0: do not wait)"

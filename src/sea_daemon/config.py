@@ -124,6 +124,19 @@ class LoopConfig:
     read_ahead: bool = spec(
         True, "drain and decode the bus as the spin phase starts, before each deadline (runtime/loop.py)"
     )
+    process: bool = spec(
+        True,
+        "run the loop in a process of its own (no client can stall it); false: a thread of the "
+        "service process (tests)",
+    )
+    service_timeout_s: float = spec(
+        2.0, "the loop acts on service loss after this long without a word from it", "s", lo=0.2, hi=60.0
+    )
+    on_service_loss: Literal["disable", "finish"] = spec(
+        "disable",
+        "when the service process dies or stalls: disable at once, or let a running profile and "
+        "a torque hold run to their end, then disable",
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -233,6 +246,7 @@ class ApiConfig:
     token: str = spec("", "token required on TCP")
     telemetry_max_hz: float = spec(1000.0, "highest telemetry rate a client may ask", "Hz", lo=1)
     max_clients: int = spec(64, "concurrent clients", lo=1, hi=1024)
+    max_clients_per_uid: int = spec(16, "concurrent clients of one user id", lo=1, hi=1024)
     loop_guard_us: float = spec(
         200.0,
         "the server starts a request, a flush or a telemetry batch only this long or longer "

@@ -1,9 +1,17 @@
-"""Scripted torque experiments: a YAML profile of segments, compiled to one sample per cycle.
+"""Scripted torque experiments: a YAML profile of segments, planned for sample-by-sample playing.
 
 Segments: hold, step, ramp, sine, chirp (linear or log), multisine, prbs; each with a duration
-[s] and amplitudes/offsets [N m, output side]; the whole list may repeat. A profile is compiled
-once, before it starts, into the reference of every control cycle at the loop's rate, so it runs
-inside the daemon sample-exact (never streamed point by point). Pure: no I/O but `load_profile`.
+[s] and amplitudes/offsets [N m, output side]; the whole list may repeat. A profile is planned
+once, before it starts, into a `ReferencePlan` (control/reference.py): a few plain numbers per
+segment, whatever its duration, which the control loop's `Player` evaluates cycle by cycle at
+the loop's rate, sample-exact (never streamed point by point, never rendered up front).
+`compile` still gives every sample as a list (tests, offline tools), played from the same plan.
+Validation, peaks included, costs O(segments). Pure: no I/O but `load_profile`.
+
+Two kinds were redefined so that they can be planned and played in O(1) per sample:
+a multisine gives each of its n components amplitude / n (|value - offset| <= |amplitude| by
+construction; it used to be divided by the rendered peak of the sum, a larger signal); a prbs
+draws its bits from a PRBS-31 shift register seeded from `seed` (it used numpy's generator).
 
 An optional `inject` section adds a deliberate measurement error to what the control law sees
 (`theta_s` or `theta_m` [rad, output side], same segment grammar): the paper's measurement-step
@@ -23,10 +31,20 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
-from scipy import signal
 
 from sea_daemon.config import load_yaml
+from sea_daemon.control.reference import (
+    PlannedSegment,
+    Player,
+    ReferencePlan,
+    chirp_segment,
+    hold_segment,
+    multisine_segment,
+    peak_bound,
+    prbs_segment,
+    ramp_segment,
+    sine_segment,
+)
 from sea_daemon.errors import ConfigError
 
 MAX_DURATION_S = 3600.0
@@ -119,28 +137,38 @@ class Profile:
         """Total length [s] including repeats."""
         return self.repeat * sum(s.duration for s in self.segments)
 
-    def compile(self, rate_hz: float) -> list[float]:
-        """The reference [N m] of every cycle at `rate_hz`, as a plain list for the hot path."""
-        return [float(v) for v in self._compile(self.segments, rate_hz)]
-
-    def _compile(self, segments: tuple[Segment, ...], rate_hz: float) -> npt.NDArray[np.float64]:
+    def plan(self, rate_hz: float) -> ReferencePlan:
+        """The reference [N m] at `rate_hz` as a compact plan for the loop's `Player`:
+        O(segments) in time and size, whatever the duration and the repeat count."""
         dt = 1.0 / rate_hz
-        once = np.concatenate([_render(s, dt) for s in segments])
-        if not np.isfinite(once).all():  # e.g. amplitude 1e308 plus an offset, a 1e308 Hz sine
-            raise ConfigError([f"{self.name}: the compiled samples overflow (not finite)"], self.name)
-        return np.tile(once, self.repeat)
+        segments = tuple(_planned(s, dt) for s in self.segments)
+        self._check_finite(segments, dt, "")
+        return ReferencePlan(segments, self.repeat, sum(s.samples for s in segments), dt)
+
+    def inject_plans(self, rate_hz: float) -> dict[str, ReferencePlan]:
+        """Per injected channel, the measurement error [rad] as a plan as long as the
+        reference's: each repetition its segments, cut or padded with zero to the reference's."""
+        dt = 1.0 / rate_hz
+        per_rep = sum(_n_samples(s, dt) for s in self.segments)
+        out: dict[str, ReferencePlan] = {}
+        for channel, segs in self.inject.items():
+            segments = tuple(_planned(s, dt) for s in segs)
+            self._check_finite(segments, dt, f"inject.{channel}: ")
+            out[channel] = ReferencePlan(segments, self.repeat, per_rep, dt)
+        return out
+
+    def _check_finite(self, segments: tuple[PlannedSegment, ...], dt: float, where: str) -> None:
+        if not math.isfinite(peak_bound(segments, dt)):  # e.g. amplitude 1e308 plus an offset
+            raise ConfigError([f"{self.name}: {where}the compiled samples overflow (not finite)"], self.name)
+
+    def compile(self, rate_hz: float) -> list[float]:
+        """The reference [N m] of every cycle at `rate_hz`, played from `plan` (what the loop
+        plays, sample for sample), as a plain list: O(duration), for tests and offline tools."""
+        return _play(self.plan(rate_hz))
 
     def compile_inject(self, rate_hz: float) -> dict[str, list[float]]:
         """Per injected channel, the measurement error [rad] of every cycle (zero-padded)."""
-        dt = 1.0 / rate_hz
-        per_rep = sum(_n_samples(s, dt) for s in self.segments)
-        out: dict[str, list[float]] = {}
-        for channel, segments in self.inject.items():
-            once = np.concatenate([_render(s, dt) for s in segments])
-            padded = np.zeros(per_rep)
-            padded[: min(per_rep, once.size)] = once[:per_rep]
-            out[channel] = [float(v) for v in np.tile(padded, self.repeat)]
-        return out
+        return {channel: _play(plan) for channel, plan in self.inject_plans(rate_hz).items()}
 
     def spans(self, rate_hz: float) -> list[SegmentSpan]:
         """Every segment's cycles, repetition by repetition, with its steady-state window."""
@@ -161,9 +189,9 @@ class Profile:
         return out
 
     def peak(self, rate_hz: float = 1000.0) -> float:
-        """Largest |reference| [N m]."""
-        values = self._compile(self.segments, rate_hz)
-        return float(np.max(np.abs(values))) if values.size else 0.0
+        """Largest |reference| [N m], from the plan in O(segments) without rendering: exact for
+        hold, step and ramp; |offset| + |amplitude| (an upper bound) for the other kinds."""
+        return peak_bound(self.plan(rate_hz).segments, 1.0 / rate_hz)
 
 
 class ProfileMetrics:
@@ -267,44 +295,48 @@ def _n_samples(seg: Segment, dt: float) -> int:
     return max(1, int(round(seg.duration / dt)))
 
 
-def _render(seg: Segment, dt: float) -> npt.NDArray[np.float64]:
-    """The samples of one segment at period `dt`."""
-    return np.asarray(_render_raw(seg, dt), dtype=np.float64)
-
-
-def _render_raw(seg: Segment, dt: float) -> Any:
+def _planned(seg: Segment, dt: float) -> PlannedSegment:
+    """One segment at sample period `dt` as the loop's evaluator takes it."""
     p = seg.params
     n = _n_samples(seg, dt)
-    t = np.arange(n) * dt
     offset = float(p.get("offset", 0.0))
     kind = seg.kind
     if kind == "hold":
-        return np.full(n, float(p.get("value", 0.0)))
+        return hold_segment(float(p.get("value", 0.0)), n)
     if kind == "step":
-        return np.full(n, float(p["value"]))
+        return hold_segment(float(p["value"]), n)
     if kind == "ramp":
-        start = float(p.get("start", 0.0))
-        return start + (float(p["end"]) - start) * t / seg.duration
+        return ramp_segment(float(p.get("start", 0.0)), float(p["end"]), seg.duration, n)
+    amplitude = float(p["amplitude"])
     if kind == "sine":
-        w = 2.0 * math.pi * float(p["frequency"])
-        return offset + float(p["amplitude"]) * np.sin(w * t + float(p.get("phase", 0.0)))
+        return sine_segment(offset, amplitude, float(p["frequency"]), float(p.get("phase", 0.0)), n)
     if kind == "chirp":
-        method = "logarithmic" if p.get("method", "linear") == "log" else "linear"
-        wave = signal.chirp(t, float(p["f0"]), seg.duration, float(p["f1"]), method=method, phi=-90)
-        return offset + float(p["amplitude"]) * wave
+        log = p.get("method", "linear") == "log"
+        return chirp_segment(offset, amplitude, float(p["f0"]), float(p["f1"]), seg.duration, log, n)
     if kind == "multisine":
         freqs = [float(f) for f in p["frequencies"]]
-        rng = np.random.default_rng(int(p.get("seed", 0)))
-        phases = rng.uniform(0, 2 * math.pi, len(freqs))
-        wave = sum(np.sin(2 * math.pi * f * t + ph) for f, ph in zip(freqs, phases, strict=True))
-        peak = float(np.max(np.abs(wave))) or 1.0
-        return offset + float(p["amplitude"]) * np.asarray(wave) / peak
+        phases = np.random.default_rng(int(p.get("seed", 0))).uniform(0, 2 * math.pi, len(freqs))
+        return multisine_segment(offset, amplitude, freqs, [float(x) for x in phases], n)
     if kind == "prbs":
-        rng = np.random.default_rng(int(p.get("seed", 0)))
-        bit = max(1, int(round(float(p["bit_time"]) / dt)))
-        bits = rng.integers(0, 2, size=n // bit + 1) * 2 - 1
-        return offset + float(p["amplitude"]) * np.repeat(bits, bit)[:n].astype(float)
+        per_bit = float(p["bit_time"]) / dt  # a bit longer than the segment: one bit
+        bit = max(1, int(round(per_bit))) if per_bit < n else n
+        return prbs_segment(offset, amplitude, bit, int(p.get("seed", 0)), n)
     raise AssertionError(kind)  # validated before
+
+
+def _play(plan: ReferencePlan) -> list[float]:
+    """Every sample of a plan, from the Player the loop uses."""
+    value = Player(plan).value
+    return [value(k) for k in range(plan.total)]
+
+
+def _segments_peak(segments: tuple[Segment, ...], dt: float) -> float | None:
+    """`peak_bound` of validated segments; None when one is too long to count its samples
+    (so long that the length or the duration check refuses the profile anyway)."""
+    try:
+        return peak_bound([_planned(s, dt) for s in segments], dt)
+    except OverflowError:  # duration / dt beyond the float range
+        return None
 
 
 def _finite_number(value: Any) -> bool:
@@ -429,10 +461,11 @@ def profile_from_mapping(
         length = sum(s.duration for s in segs)
         if length > one_pass + 1e-9:
             problems.append(f"inject.{channel}: {length:g} s is longer than the segments' {one_pass:g} s")
-        if max_inject is not None and segs:
-            peak = float(np.max(np.abs(Profile("", "", segs)._compile(segs, 1000.0))))
-            if peak > max_inject:
-                problems.append(f"inject.{channel}: peak {peak:g} rad exceeds the allowed {max_inject:g} rad")
+        peak = _segments_peak(segs, 1e-3)  # O(segments), at the 1 kHz the reference is checked at
+        if peak is not None and not math.isfinite(peak):
+            problems.append(f"inject.{channel}: the compiled samples overflow (not finite)")
+        elif peak is not None and max_inject is not None and peak > max_inject:
+            problems.append(f"inject.{channel}: peak {peak:g} rad exceeds the allowed {max_inject:g} rad")
     if problems:
         raise ConfigError(problems, source)
     profile = Profile(name, description, tuple(segments), repeat, inject)
@@ -441,11 +474,10 @@ def profile_from_mapping(
     limit = max_torque
     if own_max is not None:
         limit = float(own_max) if limit is None else min(limit, float(own_max))
-    if limit is not None:
-        peak = profile.peak()
-        if peak > limit:
-            which = "limits.torque_max" if limit == max_torque else "the profile's max_torque"
-            problems.append(f"peak reference {peak:.3f} N m exceeds {which} {limit:g} N m")
+    peak = profile.peak()  # O(segments); refuses samples that would overflow, limit or not
+    if limit is not None and peak > limit:
+        which = "limits.torque_max" if limit == max_torque else "the profile's max_torque"
+        problems.append(f"peak reference {peak:.3f} N m exceeds {which} {limit:g} N m")
     if problems:
         raise ConfigError(problems, source)
     return profile

@@ -42,7 +42,7 @@ from sea_daemon.control.loop_analysis import analyze, count_kick, kick_limited_o
 from sea_daemon.control.model import SeaModel, closed_loop, h_ratio
 from sea_daemon.control.tuning import paper_condition_curves, recommend_omega_q
 from sea_daemon.profiles import Profile, Segment
-from sea_daemon.service.engine import law_params
+from sea_daemon.service.engine import Samples, law_params
 from sea_daemon.service.lockstep import Lockstep
 from sea_daemon.service.telemetry import FIELDS
 
@@ -343,7 +343,7 @@ def _frf(path: str | None, st: Settings) -> dict[str, Any]:
         with Lockstep(cfg) as ls:
             ls.bring_up()
             cursor = ls.engine.telemetry.cursor(from_now=True)
-            ls.engine.do_run_profile("frf", [float(v) for v in ref])(ls.now)
+            ls.engine.do_run_profile("frf", Samples([float(v) for v in ref]))(ls.now)
             ls.tick(ref.size + 4)
             rows = cursor.read()
         data = np.array(rows, dtype=float)

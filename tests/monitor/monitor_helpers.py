@@ -72,7 +72,7 @@ def sim_snapshot(tmp: Path) -> Iterator[SimSnapshot]:
     with Lockstep(cfg) as ls:
         ls.engine.loop_stats = LoopStats(4096)
         ls.bring_up(enable=True)
-        api = ApiServer(ls.engine, cfg, socket_path=str(tmp / "unused.sock"))
+        api = ApiServer(ls.attach_service(), cfg, socket_path=str(tmp / "unused.sock"))
         try:
             state = MonitorState(api.path, window_s=10.0, telemetry_hz=50.0)
             state.on_connected()

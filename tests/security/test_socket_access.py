@@ -36,7 +36,7 @@ def shared_dir() -> Iterator[Path]:
 def _server(folder: Path, group: str = "") -> tuple[Lockstep, ApiServer]:
     cfg = load_config(overrides={"api.group": group, "recording.directory": str(folder / "runs")})
     dut = Lockstep(cfg)
-    api = ApiServer(dut.engine, cfg, str(folder / "sea.sock"))
+    api = ApiServer(dut.attach_service(), cfg, str(folder / "sea.sock"))
     api.start()
     return dut, api
 

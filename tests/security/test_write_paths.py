@@ -74,7 +74,7 @@ def server(tmp_path: Path) -> Iterator[tuple[ApiServer, Path]]:
     (root / "link-out").symlink_to(outside, target_is_directory=True)
     cfg = load_config(overrides={"recording.directory": str(root)})
     dut = Lockstep(cfg)
-    api = ApiServer(dut.engine, cfg, str(tmp_path / "sea.sock"))
+    api = ApiServer(dut.attach_service(), cfg, str(tmp_path / "sea.sock"))
     yield api, tmp_path
     api.stop()
     dut.close()

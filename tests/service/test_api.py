@@ -50,6 +50,7 @@ def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Daemon]:
             "recording.directory": str(tmp / "runs"),
             "api.tcp_port": _free_port(),
             "api.token": TOKEN,
+            "loop.process": False,  # a loop thread: these tests look at the engine and the loop
         }
     )
     dut = Daemon(cfg, "virtual", f"sea-api-test-{os.getpid()}", sim=True, socket_path=str(tmp / "sea.sock"))
@@ -545,7 +546,7 @@ def test_tcp_is_loopback_only_and_needs_the_token(daemon: Daemon) -> None:
 def test_tcp_without_a_real_token_refuses_to_start() -> None:
     cfg = load_config(overrides={"api.tcp_port": _free_port(), "api.token": "short"})
     with Lockstep(cfg) as ls, pytest.raises(ConfigError, match="needs a token"):
-        ApiServer(ls.engine, cfg, socket_path="/nonexistent/never.sock")
+        ApiServer(ls.attach_service(), cfg, socket_path="/nonexistent/never.sock")
 
 
 def test_no_daemon_is_a_clear_error(tmp_path: Path) -> None:

@@ -111,7 +111,9 @@ def test_a_simulator_that_cannot_start_is_a_clear_error(
 ) -> None:
     cfg = load_config(ROOT / "config" / "cpea.yaml", SOFT)
     monkeypatch.setattr(sys, "executable", "/bin/false")
-    daemon = Daemon(cfg, "loopback", f"sea-simproc-bad-{os.getpid()}", sim=True, sim_process=True)
+    daemon = Daemon(
+        cfg, "loopback", f"sea-simproc-bad-{os.getpid()}", sim=True, sim_process=True, loop_process=False
+    )  # a loop thread: the loop process would not start with /bin/false either
     daemon.socket_path = str(tmp_path / "s")
     with pytest.raises(DeviceError, match="simulator process did not start"):
         daemon.start()

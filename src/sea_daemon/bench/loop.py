@@ -179,6 +179,7 @@ def running_daemon(cfg: Config, rate: float, workdir: Path, torque: float = 1.0)
         sim_process=True,
         socket_path=str(workdir / f"bench-{n}.sock"),
         rate_hz=rate,
+        loop_process=False,  # measured from inside: the loop thread's own stats and engine
     )
     try:
         daemon.start()
@@ -509,8 +510,7 @@ PHASES: tuple[tuple[str, str, str], ...] = (
     ("safety supervisor", "module", "safety_step"),
     ("outgoing (encode)", "actuator", "outgoing"),
     ("send", "bus", "send_many"),
-    ("CAN ring (recorder)", "engine", "on_frames"),
-)
+)  # the CAN ring is written only while a recording runs (loop_process.LoopHost.can_ring)
 
 
 def _timed(fn: Any, sink: list[float], gate: list[bool] | None = None) -> Any:

@@ -38,7 +38,9 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     "bus_load": ("frames_per_cycle", "bits_per_cycle", "load_at_1khz"),
     "api": ("rtt_p50_us", "rtt_p99_us"),
     "memory": ("rss_start_mb", "rss_end_mb", "seconds"),
+    "hostile": ("window_s", "estop_trials"),
 }
+HOSTILE_KEYS = ("lateness_p99_us", "miss_rate", "trips", "estop_p50_ms", "estop_p99_ms", "rss_loop_mib")
 LATENESS_KEYS = ("miss_rate", "bare_miss_rate", "p99_us")
 #: Which sections each part fills.
 PART_SECTIONS = {
@@ -49,6 +51,7 @@ PART_SECTIONS = {
     "loop": ("loop_work_1khz", "loop_lateness", "max_rate"),
     "api": ("api", "gil"),
     "memory": ("memory",),
+    "hostile": ("hostile",),
 }
 DEFAULT_CONFIG = "config/cpea.yaml"
 NOISE_NOTE = (
@@ -88,6 +91,20 @@ def validate(results: dict[str, Any], sections: tuple[str, ...] | None = None) -
                         problems.append(f"loop_lateness.{key}.{k}: {value[k]} is not a fraction")
             elif not _number(value):
                 problems.append(f"{section}.{key}: {value!r} is not a finite number")
+    hostile = results.get("hostile")
+    if isinstance(hostile, dict) and "hostile" in (sections or tuple(SCHEMA)):
+        from sea_daemon.bench.hostile import ROWS
+
+        for row in ROWS:
+            entry = (hostile.get("rows") or {}).get(row)
+            if not isinstance(entry, dict):
+                problems.append(f"hostile.rows.{row}: missing")
+                continue
+            problems += [
+                f"hostile.rows.{row}.{k}: {entry.get(k)!r} is not a finite number"
+                for k in HOSTILE_KEYS
+                if not _number(entry.get(k))
+            ]
     bl = results.get("bus_load")
     if isinstance(bl, dict) and _number(bl.get("load_at_1khz")) and not 0.0 <= bl["load_at_1khz"] <= 10.0:
         problems.append("bus_load.load_at_1khz is not a fraction")
@@ -295,9 +312,36 @@ def to_markdown(r: dict[str, Any]) -> str:
     if rt_note:
         lines += ["", f"Real-time set-up, daemon and bare loop alike: {rt_note}."]
     lines += _loop_tables(r)
+    lines += _hostile_table(r)
     for note in m.get("notes", []):
         lines += ["", note]
     return "\n".join(lines) + "\n"
+
+
+def _hostile_table(r: dict[str, Any]) -> list[str]:
+    """The loop under hostile clients (the loop in its own process), one row per load."""
+    h = r.get("hostile")
+    if not h:
+        return []
+    out = [
+        "",
+        f"## Loop under hostile clients ({_f(h.get('window_s'), 0)} s per row, "
+        f"{h.get('estop_trials')} e-stops each; goals: miss rate within 1.5x of idle, no trip, "
+        "e-stop p99 within two periods + 1 ms, loop process at most 100 MiB)",
+        "",
+        "| load | lateness p99 [us] | miss rate | vs idle | trips | e-stop p50 / p99 [ms] "
+        "| RSS loop / service [MiB] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, row in (h.get("rows") or {}).items():
+        ratio = row.get("miss_rate_vs_idle")
+        out.append(
+            f"| {name} | {_f(row.get('lateness_p99_us'))} | {_pct(row.get('miss_rate'))} | "
+            f"{'-' if ratio is None else _f(ratio, 2)} | {row.get('trips')} | "
+            f"{_f(row.get('estop_p50_ms'), 2)} / {_f(row.get('estop_p99_ms'), 2)} | "
+            f"{_f(row.get('rss_loop_mib'))} / {_f(row.get('rss_service_mib'))} |"
+        )
+    return out
 
 
 def _loop_tables(r: dict[str, Any]) -> list[str]:
@@ -474,6 +518,10 @@ def run_suite(
                 results["gil"] = gil
                 tool_api = None if mode.name == "tiny" else bench_api.measure(quick=mode.name != "full")
                 results["api"] = tool_api or own_api
+            elif part == "hostile":
+                from sea_daemon.bench import hostile
+
+                results["hostile"] = hostile.measure(mode, cfg, workdir)
             elif part == "memory":
                 assert load is not None
                 results["memory"] = memory.measure(

@@ -148,11 +148,11 @@ class Rig(abc.ABC):
     ) -> Columns:
         """Run `profile` to its end and return its telemetry rows as columns (see module doc)."""
         engine = self.engine
-        reference = profile.compile(self.rate_hz)
+        plan = profile.plan(self.rate_hz)
         cursor = engine.telemetry.cursor(from_now=True)
         self._check()
-        self._call(engine.do_run_profile(profile.name, reference))
-        duration = len(reference) / self.rate_hz
+        self._call(engine.do_run_profile(profile.name, plan))
+        duration = plan.total / self.rate_hz
         t0 = self._now()
         rows: list[tuple[Any, ...]] = []
         while True:
@@ -257,7 +257,8 @@ class DaemonRig(Rig):
         from sea_daemon.service.app import Daemon
 
         super().__init__(cfg)
-        self.daemon = Daemon(cfg, interface, channel, sim=sim, socket_path=socket_path)
+        # the loop as a thread of this process: the identification steps the engine directly
+        self.daemon = Daemon(cfg, interface, channel, sim=sim, socket_path=socket_path, loop_process=False)
         self.source = f"{interface}:{channel}" + (" (real-time simulator)" if sim else "")
 
     def _now(self) -> float:

@@ -23,7 +23,6 @@ from enum import StrEnum
 from typing import NamedTuple
 
 import numpy as np
-from scipy import signal
 
 __all__ = [
     "Discretization",
@@ -91,6 +90,8 @@ def discretize_first_order(
         raise ValueError(f"dt must be finite and > 0, got {dt!r}")
     if den[0] <= 0.0 or den[1] < 0.0:
         raise ValueError(f"denominator {den!r} must be a stable first-order polynomial")
+    from scipy import signal  # design time only: the loop process never imports scipy
+
     num_c = [num[1]] if num[0] == 0.0 else [num[0], num[1]]  # no leading zero for scipy
     numd, dend, _ = signal.cont2discrete((num_c, list(den)), dt, method=_SCIPY_METHOD[Discretization(method)])
     nd = np.atleast_1d(np.squeeze(np.asarray(numd, dtype=np.float64)))

@@ -27,7 +27,6 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import linalg
 
 from sea_daemon.control.model import SeaModel, motor_encoder_step, spring_encoder_step
 
@@ -117,6 +116,8 @@ class KalmanCoeffs:
 
 def kalman_design(model: SeaModel, noise: KalmanNoise, dt: float) -> KalmanCoeffs:
     """Discretize the model at ``dt`` [s] (ZOH, Van Loan) and solve the DARE once for the gain."""
+    from scipy import linalg  # design time only: the loop process never imports scipy
+
     J = model.J_out
     B = model.B_out
     Ac = np.array(

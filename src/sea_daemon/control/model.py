@@ -22,10 +22,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import linalg, signal
+
+if TYPE_CHECKING:
+    from scipy import signal
 
 Poly = NDArray[np.float64]
 
@@ -134,11 +137,15 @@ def _as_poly(p: object) -> Poly:
 
 def motor_plant(model: SeaModel) -> signal.TransferFunction:
     """Output-side motor plant ``P_m = omega_m / (tau_m - tau_s) = 1/(J s + B)`` [rad/s per Nm]."""
+    from scipy import signal  # design time only: the loop process never imports scipy
+
     return signal.TransferFunction([1.0], [model.J_out, model.B_out])
 
 
 def load_plant(model: SeaModel) -> signal.TransferFunction:
     """Load plant ``P_l = omega_l / tau_s = 1/(J_l s + B_l)`` [rad/s per Nm]."""
+    from scipy import signal  # design time only: the loop process never imports scipy
+
     return signal.TransferFunction([1.0], [model.J_l, model.B_l])
 
 
@@ -151,6 +158,8 @@ def _spring_nd(model: SeaModel, fixed_output: bool) -> tuple[Poly, Poly]:
 
 def spring_deflection_tf(model: SeaModel, *, fixed_output: bool = True) -> signal.TransferFunction:
     """``T_s = theta_s / omega_m = 1/(s + K_s P_l)`` [s]; ``1/s`` when the output is held fixed."""
+    from scipy import signal  # design time only: the loop process never imports scipy
+
     num, den = _spring_nd(model, fixed_output)
     return signal.TransferFunction(num, den)
 
@@ -168,6 +177,8 @@ def pd_tf(kp: float, kd: float, tau_d: float = 0.0) -> tuple[Poly, Poly]:
 
 def motor_to_spring_torque(model: SeaModel, *, fixed_output: bool = True) -> signal.TransferFunction:
     """Open loop ``tau_s / tau_m = K_s P_m T_s / (1 + K_s P_m T_s)`` [-]."""
+    from scipy import signal  # design time only: the loop process never imports scipy
+
     nl, dl = loop_gain(model, fixed_output=fixed_output)
     return signal.TransferFunction(nl, np.polyadd(dl, nl))
 
@@ -188,6 +199,8 @@ def closed_loop(
     ``L = K_s P_m T_s``. The ``1 +`` in the denominator is the motor torque that reaches the
     spring directly, which the paper's PD form keeps.
     """
+    from scipy import signal  # design time only: the loop process never imports scipy
+
     nl, dl = loop_gain(model, fixed_output=fixed_output)
     nc, dc = pd_tf(kp, kd, tau_d)
     den = np.polyadd(np.polymul(dc, dl), np.polymul(np.polyadd(dc, nc), nl))
@@ -212,6 +225,8 @@ def dfm_loop_discrete_poles(
     motor-side ``J_m, B_m`` into the output-side loop: the gear-ratio mistake of TFOB-NOTES
     pitfall 1, unstable at 1 and 5 kHz. Stable iff all poles are inside the unit circle.
     """
+    from scipy import linalg  # design time only: the loop process never imports scipy
+
     J = model.J_m_motor if use_motor_side_inertia else model.J_out
     B = model.B_m_motor if use_motor_side_inertia else model.B_out
     K = model.K_s

@@ -3,10 +3,17 @@
 One server thread multiplexes every client with `selectors` on non-blocking sockets, so a slow
 or vanished client never blocks the loop or other clients: input lines are bounded, output is
 a bounded buffer, and a telemetry subscriber that cannot keep up has samples dropped and
-counted instead of an ever-growing queue. Requests that change the actuator are queued for
-the next control cycle and answered when the loop has run them (the server thread never waits
-on the loop); every bad request gets a clear error and changes nothing. TCP exists only when
-`api.tcp_port` is set: loopback only, and a connection must `auth` with `api.token` first.
+counted instead of an ever-growing queue. It runs in the service process and reaches the loop
+only through a `LoopLink`: requests that change the actuator are sent as commands and answered
+when the loop has run them (the server thread never waits on the loop); a profile is validated
+and planned here in O(segments) and sent as its plan; law coefficients are designed here.
+Every bad request gets a clear error and changes nothing. TCP exists only when `api.tcp_port`
+is set: loopback only, and a connection must `auth` with `api.token` first.
+
+Admission: `api.max_clients` in all and `api.max_clients_per_uid` per user. A connection over
+either cap is still accepted as a *limited* one that may only `ping`, `status` and `estop`
+(`RESERVED_SLOTS` of them; a newer one evicts the oldest), so no number of idle or hostile
+connections can keep an e-stop out.
 """
 
 from __future__ import annotations
@@ -26,7 +33,6 @@ import socket
 import struct
 import threading
 import time
-from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,18 +41,19 @@ from typing import Any
 import numpy as np
 
 from sea_daemon.config import Config, ControlConfig
-from sea_daemon.control.law import Estimator
+from sea_daemon.control.law import Estimator, make_law
 from sea_daemon.control.safety import TripReason
 from sea_daemon.devices.actuator import Lifecycle
 from sea_daemon.errors import ApiError, ConfigError, SeaError
 from sea_daemon.profiles import ProfileMetrics, profile_from_mapping
-from sea_daemon.protocol.messages import DriveState
-from sea_daemon.runtime.loop import Distribution, FixedRateLoop, LoopStats
+from sea_daemon.runtime.loop import Distribution, FixedRateLoop
 from sea_daemon.runtime.rt import set_timer_slack
 from sea_daemon.service import wire
-from sea_daemon.service.engine import ESTIMATORS, Engine, Request
-from sea_daemon.service.recorder import CanRing, Recorder, run_directory
-from sea_daemon.service.telemetry import FIELDS, Cursor
+from sea_daemon.service.engine import ESTIMATORS, LIFECYCLE_INDEX
+from sea_daemon.service.link import LoopLink, LoopRequest
+from sea_daemon.service.recorder import Recorder, run_directory
+from sea_daemon.service.sockpath import claim_socket_path, default_socket_path
+from sea_daemon.service.telemetry import FIELD_INDEX, FIELDS
 
 log = logging.getLogger(__name__)
 
@@ -67,22 +74,21 @@ ENGINE_REPLY_TIMEOUT_S = 1.0
 #: Closing a recording (the writer finishing its backlog) may take this long [s].
 RECORDING_STOP_TIMEOUT_S = 60.0
 TOKEN_MIN_LENGTH = 16
+#: Connections over the caps that are still let in, for ping, status and estop only.
+RESERVED_SLOTS = 8
+LIMITED_OPS = frozenset({"ping", "status", "estop"})
+#: Telemetry is sent to a subscriber at most this often [s]: batches, not a line per sample.
+TELEMETRY_PUSH_S = 0.01
+#: Cycles of loop timing kept for the percentiles in `status`.
+TIMING_WINDOW = 65_536
+LIFECYCLES = list(LIFECYCLE_INDEX)
+ACTIVE_INDEX = LIFECYCLE_INDEX[Lifecycle.ACTIVE]
 #: The server thread's timer slack [ns] while it gives way to the loop: its sleeps to a
 #: cycle's end wake within this of the time asked (the kernel's default slack is 50 us).
 GIVE_WAY_TIMER_SLACK_NS = 1000
 #: A profile may inject at most this fraction of limits.deflection_max as measurement error.
 INJECT_FRACTION_OF_DEFLECTION = 0.25
 LOOPBACK_HOST = "127.0.0.1"
-
-
-def default_socket_path() -> str:
-    """$XDG_RUNTIME_DIR/sea-daemon.sock, else /run/sea-daemon.sock (root) or /tmp/sea-daemon-UID."""
-    runtime = os.environ.get("XDG_RUNTIME_DIR")
-    if runtime:
-        return str(Path(runtime) / "sea-daemon.sock")
-    if os.geteuid() == 0:
-        return "/run/sea-daemon.sock"
-    return f"/tmp/sea-daemon-{os.geteuid()}.sock"
 
 
 def peer_credentials(sock: socket.socket) -> tuple[int, int, int]:
@@ -107,12 +113,15 @@ class Client:
     authed: bool = True
     inbuf: bytearray = field(default_factory=bytearray)
     outbuf: bytearray = field(default_factory=bytearray)
-    cursor: Cursor | None = None
+    cursor: bool = False  # subscribed to telemetry
     decimation: int = 1
     fields: tuple[int, ...] | None = None
     dropped: int = 0
     closing: bool = False
     pending: Pending | None = None
+    limited: bool = False  # admitted over a cap: ping, status and estop only
+    subscribed_at: int = 0  # telemetry records before this one are not for it
+    pushed_at: float = 0.0
 
 
 @dataclass(slots=True)
@@ -121,7 +130,7 @@ class Pending:
 
     rid: int | None
     deadline: float
-    request: Request | None = None
+    request: LoopRequest | None = None
     then: Callable[[Any], Any] | None = None
     on_error: Callable[[], None] | None = None
     wait_profile: bool = False
@@ -161,13 +170,13 @@ class ApiServer:
 
     def __init__(
         self,
-        engine: Engine,
+        link: LoopLink,
         cfg: Config,
         socket_path: str | None = None,
-        can_ring: CanRing | None = None,
         calibration_id: str = "",
         loop: FixedRateLoop | None = None,
     ) -> None:
+        """`loop` only when the loop is a thread of this process (it then gives way to it)."""
         if cfg.api.tcp_port and len(cfg.api.token) < TOKEN_MIN_LENGTH:
             raise ConfigError(
                 [
@@ -176,10 +185,10 @@ class ApiServer:
                 ],
                 "config",
             )
-        self.engine = engine
+        self.link = link
         self.cfg = cfg
         self.path = socket_path or cfg.api.socket_path or default_socket_path()
-        self.can_ring = can_ring
+        self.can_ring = link.can_ring
         self.calibration_id = calibration_id
         # Python work only in the gaps between the loop's cycles (FixedRateLoop.give_way);
         # loop_guard_s 0 turns it off (the benchmark flips it to measure both ways)
@@ -189,7 +198,7 @@ class ApiServer:
         self.selector = selectors.DefaultSelector()
         self.clients: dict[int, Client] = {}
         self.recorder: Recorder | None = None
-        self._stopping: Request | None = None  # a recording being closed, in its own thread
+        self._stopping: LoopRequest | None = None  # a recording being closed, in its own thread
         self.last_recording: dict[str, Any] = {}
         self.requests = 0
         self.errors = 0
@@ -205,6 +214,17 @@ class ApiServer:
         os.set_blocking(self._wake_w, False)
         self._woken = False
         self.selector.register(self._wake_r, selectors.EVENT_READ, "wake")
+        self.selector.register(link.sock, selectors.EVENT_READ, "link")
+        # every telemetry record passes here once: subscribers, the profile metrics, loop timing
+        self._follow = link.telemetry.cursor(from_now=True)
+        self._fresh: list[tuple[Any, ...]] = []
+        self.telemetry_lost = 0
+        self._lateness = np.zeros(TIMING_WINDOW)
+        self._work = np.zeros(TIMING_WINDOW)
+        self._timed = 0
+        self._metrics: ProfileMetrics | None = None
+        self.last_profile: dict[str, Any] | None = None
+        self.limited_clients = 0
         self._tcp: socket.socket | None = None
         if cfg.api.tcp_port:
             self._tcp = self._listen_tcp(cfg.api.tcp_port)
@@ -214,18 +234,8 @@ class ApiServer:
 
     def _listen(self) -> socket.socket:
         path = Path(self.path)
-        if path.exists():
-            probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-            try:
-                probe.connect(str(path))
-            except OSError:
-                path.unlink()  # a stale socket from a daemon that died
-            else:
-                probe.close()
-                raise SeaError(f"another daemon is already serving {path}")
-            finally:
-                probe.close()
         path.parent.mkdir(parents=True, exist_ok=True)
+        claim_socket_path(str(path))  # a stale socket goes; anything else there is refused
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         old = os.umask(0o117)
         try:
@@ -323,6 +333,9 @@ class ApiServer:
                 with contextlib.suppress(BlockingIOError, OSError):
                     os.read(self._wake_r, 4096)
                 continue
+            if key.data == "link":
+                self.link.pump()
+                continue
             if key.data in ("unix", "tcp"):
                 self._accept(key.fileobj, key.data)  # type: ignore[arg-type]
                 continue
@@ -336,6 +349,8 @@ class ApiServer:
                 self._process_lines(client)
         busy = [c for c in self.clients.values() if self._has_lines(c)]
         self._give_way()
+        self.link.heartbeat()
+        self._follow_telemetry()
         self._complete_pending()
         self._push_telemetry()
         if self.recorder is not None and self._stopping is None:
@@ -360,11 +375,17 @@ class ApiServer:
                 self._refuse(sock, "forbidden", "TCP is for loopback clients only")
                 return
             authed = False
-        if len(self.clients) >= self.cfg.api.max_clients:
-            self._refuse(sock, "busy", "too many clients")
-            return
+        api = self.cfg.api
+        full = len(self.clients) - self.limited_clients >= api.max_clients
+        mine = sum(1 for c in self.clients.values() if c.uid == uid and not c.limited)
+        limited = full or mine >= api.max_clients_per_uid
+        if limited and self.limited_clients >= RESERVED_SLOTS:
+            oldest = next(c for c in self.clients.values() if c.limited)
+            self._send(oldest, wire.encode_error(None, "busy", "evicted: a newer connection needs the slot"))
+            self._close(oldest)
         sock.setblocking(False)
-        client = Client(sock, uid, transport, authed)
+        client = Client(sock, uid, transport, authed, limited=limited)
+        self.limited_clients += limited
         self.clients[sock.fileno()] = client
         self.selector.register(sock, selectors.EVENT_READ, client)
 
@@ -459,6 +480,11 @@ class ApiServer:
             rid, op, args = wire.parse_request(line)
             if client is not None and not client.authed and op != "auth":
                 raise ApiError("unauthorized", "send auth with the token first")
+            if client is not None and client.limited and op not in LIMITED_OPS:
+                allowed = ", ".join(sorted(LIMITED_OPS))
+                raise ApiError(
+                    "busy", f"too many clients (in all or of this user): this connection may only {allowed}"
+                )
             result = self._dispatch(op, args, client)
             return wire.encode_reply(rid, result)
         except _Answered:
@@ -491,7 +517,11 @@ class ApiServer:
     def _ready(self, p: Pending, now: float) -> bool:
         if p.request is not None:
             return p.request.done.is_set() or now >= p.deadline
-        return self.engine.profile_done_event.is_set() or now >= p.deadline
+        return self._profile_done() or now >= p.deadline
+
+    def _profile_done(self) -> bool:
+        """The last profile has ended and its metrics are in (not just its end message)."""
+        return self.link.profile_done.is_set() and self._metrics is None
 
     def _answer(self, p: Pending) -> bytes:
         try:
@@ -521,44 +551,53 @@ class ApiServer:
             if client.sock.fileno() >= 0:
                 self._process_lines(client)
 
-    def _engine(
+    def _loop(
         self,
-        action: Callable[[float], Any],
+        op: str,
+        *args: Any,
         then: Callable[[Any], Any] | None = None,
         on_error: Callable[[], None] | None = None,
     ) -> Any:
-        """Queue `action` for the next cycle; its answer is sent when the loop has run it."""
-        req = Request(action, done=_WakingEvent(self._wake))
-        self.engine.requests.put(req)
+        """Send `op(*args)` to the loop; its answer is sent when the loop has run it."""
+        req = self.link.request(op, *args)
         raise _Later(Pending(None, time.monotonic() + ENGINE_REPLY_TIMEOUT_S, req, then, on_error))
 
     def _profile_wait_result(self) -> dict[str, Any]:
-        e = self.engine
         return {
-            "done": e.profile_done_event.is_set(),
-            "profiles_done": e.profiles_done,
-            "last_profile": e.last_profile,
+            "done": self._profile_done(),
+            "profiles_done": self.link.profiles_done,
+            "last_profile": self.last_profile,
         }
+
+    def _redesign(self, **changes: Any) -> Any:
+        """New law coefficients designed here (scipy), handed to the loop as plain numbers."""
+        link = self.link
+        coeffs = make_law(dataclasses.replace(link.coeffs.params, **changes), previous=link.coeffs)
+
+        def then(result: Any) -> Any:
+            link.coeffs = coeffs
+            return result
+
+        return self._loop("set_coeffs", coeffs, then=then)
 
     # -- operations ----------------------------------------------------------------------------
 
     def _dispatch(self, op: str, args: dict[str, Any], client: Client | None) -> Any:
-        e = self.engine
         lim = self.cfg.limits
+        rate_hz = self.link.rate_hz
         if op == "ping":
             return "pong"
         if op == "auth":
             return self._auth(args["token"], client)
         if op == "status":
-            return self.status()
-        if op == "enable":
-            return self._engine(e.do_enable)
-        if op == "disable":
-            return self._engine(e.do_disable)
-        if op == "estop":
-            return self._engine(e.do_estop)
-        if op == "clear":
-            return self._engine(e.do_clear)
+            waiting = self.link.refresh()
+            if waiting is None:
+                return self.status()
+            raise _Later(
+                Pending(None, time.monotonic() + ENGINE_REPLY_TIMEOUT_S, waiting, lambda _: self.status())
+            )
+        if op in ("enable", "disable", "estop", "clear", "stop_profile"):
+            return self._loop(op)
         if op == "set_torque":
             value, hold = args["value"], args["hold"]
             if abs(value) > lim.torque_max:
@@ -570,29 +609,28 @@ class ApiServer:
                     "out_of_range",
                     f"hold {hold} s exceeds limits.command_hold_max {lim.command_hold_max} s",
                 )
-            return self._engine(e.do_set_torque(value, hold))
+            self._refuse_unless_active()
+            return self._loop("set_torque", value, hold)
         if op == "run_profile":
             return self._run_profile(args)
-        if op == "stop_profile":
-            return self._engine(e.do_stop_profile)
         if op == "wait_profile":
             timeout = args.get("timeout", 0.0)
-            if e.profile_done_event.is_set() or timeout <= 0:
+            if self._profile_done() or timeout <= 0:
                 return self._profile_wait_result()
             raise _Later(Pending(None, time.monotonic() + timeout, wait_profile=True))
         if op == "set_estimator":
-            return self._engine(e.reconfigure(estimator=ESTIMATORS[args["estimator"]]))
+            return self._redesign(estimator=ESTIMATORS[args["estimator"]])
         if op == "set_omega_q":
             hz = args["hz"]
             lo, hi = _bounds("omega_q_hz")
-            hi = min(hi, 0.45 * e.rate_hz)
+            hi = min(hi, 0.45 * rate_hz)
             if not lo <= hz <= hi:
                 raise ApiError(
                     "out_of_range",
                     f"omega_q {hz} Hz outside [{lo:g}, {hi:g}] Hz (the control.omega_q_hz bounds, "
-                    f"and below 0.45 x the {e.rate_hz:.0f} Hz loop rate)",
+                    f"and below 0.45 x the {rate_hz:.0f} Hz loop rate)",
                 )
-            return self._engine(e.reconfigure(omega_q=2.0 * math.pi * hz))
+            return self._redesign(omega_q=2.0 * math.pi * hz)
         if op == "set_gains":
             if not args:
                 raise ApiError("bad_args", "set_gains: give kp and/or kd")
@@ -602,16 +640,16 @@ class ApiServer:
                     raise ApiError(
                         "out_of_range", f"{name} {value} outside the control.{name} bounds [{lo:g}, {hi:g}]"
                     )
-            pd = e.coeffs.params.pd
+            pd = self.link.coeffs.params.pd
             new_pd = type(pd)(**{**_fields(pd), **args})
-            return self._engine(e.reconfigure(pd=new_pd))
+            return self._redesign(pd=new_pd)
         if op == "subscribe":
             if client is None:
                 raise ApiError("bad_request", "subscribe needs a connection")
             return self._subscribe(client, args)
         if op == "unsubscribe":
             if client is not None:
-                client.cursor = None
+                client.cursor = False
             return "ok"
         if op == "record_start":
             return self._record_start(args.get("name"))
@@ -633,19 +671,36 @@ class ApiServer:
         client.authed = True
         return "ok"
 
+    def _refuse_unless_active(self) -> None:
+        """Refuse at once what the loop would refuse: a torque command while tripped or inactive
+        (the loop checks again when it runs the command; this only answers sooner)."""
+        latest = self.link.telemetry.latest()
+        if latest is None:
+            return
+        trip = int(latest[FIELD_INDEX["trip"]])
+        if trip:
+            detail = self.link.snapshot().get("trip_detail") or ""
+            detail = f" ({detail})" if detail else ""
+            raise ApiError(
+                "refused", f"trip {TripReason(trip).name} is latched{detail}: clear it and enable first"
+            )
+        lifecycle = int(latest[FIELD_INDEX["lifecycle"]])
+        if lifecycle != ACTIVE_INDEX:
+            raise ApiError("refused", f"actuator is {LIFECYCLES[lifecycle].value}: enable it first")
+
     def _run_profile(self, args: dict[str, Any]) -> Any:
-        e = self.engine
+        rate_hz = self.link.rate_hz
         source = args.get("source") or "<api>"
         spec = args["profile"]
         max_inject = INJECT_FRACTION_OF_DEFLECTION * self.cfg.limits.deflection_max
         profile = profile_from_mapping(spec, str(source), self.cfg.limits.torque_max, max_inject)
-        if e.actuator.state is not Lifecycle.ACTIVE:
-            raise ApiError("refused", f"actuator is {e.actuator.state.value}: enable it first")
-        if e.profile_start >= 0:
-            raise ApiError("busy", f"profile {e.profile_name} is running: stop it first")
-        reference = profile.compile(e.rate_hz)
-        inject = profile.compile_inject(e.rate_hz)
-        metrics = ProfileMetrics(profile.name, profile.spans(e.rate_hz))
+        self._refuse_unless_active()
+        if not self._profile_done():
+            running = self.link.snapshot().get("profile") or "a profile"
+            raise ApiError("busy", f"profile {running} is running: stop it first")
+        plan = profile.plan(rate_hz)
+        inject = profile.inject_plans(rate_hz)
+        metrics = ProfileMetrics(profile.name, profile.spans(rate_hz))
         recording = None
         if args.get("record"):
             recording = self._record_start(
@@ -653,32 +708,39 @@ class ApiServer:
                 profile=profile.name,
                 more={"profile_spec": spec, "profile_source": str(source)},
             )
-            self._record_profile_from = e.profiles_done
+            self._record_profile_from = self.link.profiles_done
 
         def then(result: Any) -> Any:
             return {
                 "started": result,
                 "name": profile.name,
                 "duration": profile.duration,
-                "cycles": len(reference),
+                "cycles": plan.total,
                 "recording": recording,
             }
 
         def on_error() -> None:
+            self._metrics = None
+            self.link.profile_done.set()
             if recording is not None and self.recorder is not None:
                 self._record_profile_from = None
                 self._begin_record_stop()
 
-        return self._engine(e.do_run_profile(profile.name, reference, inject, metrics), then, on_error)
+        # in flight from now: its end may come in the same read as the loop's answer
+        self.link.profile_done.clear()
+        self.link.last_profile_end = None
+        self._metrics = metrics
+        return self._loop("run_profile", profile.name, plan, inject, then=then, on_error=on_error)
 
     def _maybe_stop_profile_recording(self) -> None:
         start = self._record_profile_from
-        if start is not None and self.engine.profiles_done > start:  # that profile has ended
+        if start is not None and self.link.profiles_done > start and self._metrics is None:  # it ended
             self._record_profile_from = None
-            self._begin_record_stop(loop_metrics=self.engine.last_profile)
+            self._begin_record_stop(loop_metrics=self.last_profile)
 
     def _subscribe(self, client: Client, args: dict[str, Any]) -> Any:
-        rate = min(args["rate_hz"], self.cfg.api.telemetry_max_hz, self.engine.rate_hz)
+        rate_hz = self.link.rate_hz
+        rate = min(args["rate_hz"], self.cfg.api.telemetry_max_hz, rate_hz)
         names = args.get("fields")
         idx: tuple[int, ...] | None = None
         if names is not None:
@@ -686,22 +748,25 @@ class ApiServer:
             if unknown or not names:
                 raise ApiError("bad_args", f"unknown telemetry fields {unknown}; known: {', '.join(FIELDS)}")
             idx = tuple(FIELDS.index(n) for n in names)
-        client.cursor = self.engine.telemetry.cursor(from_now=True)
-        client.decimation = max(1, round(self.engine.rate_hz / rate))
+        client.cursor = True
+        client.subscribed_at = self._follow.position
+        client.decimation = max(1, round(rate_hz / rate))
         client.fields = idx
         client.dropped = 0
-        return {"fields": list(names or FIELDS), "rate_hz": self.engine.rate_hz / client.decimation}
+        return {"fields": list(names or FIELDS), "rate_hz": rate_hz / client.decimation}
 
     def _record_start(self, name: str | None, profile: str = "", more: dict[str, Any] | None = None) -> Any:
         if self.recorder is not None:
             raise ApiError("busy", f"already recording to {self.recorder.directory}")
         run_name = name or f"run-{_stamp()}"
         directory = run_directory(self.cfg.recording.directory, run_name)
-        e = self.engine
-        major, minor = e.codec.protocol_version
+        link = self.link
+        info = link.info
+        params = link.coeffs.params
+        major, minor = info.get("protocol_version", (0, 0))
         rec = Recorder(
             directory,
-            e.telemetry,
+            link.telemetry,
             self.can_ring,
             self.cfg,
             extra_meta={
@@ -709,22 +774,24 @@ class ApiServer:
                 "protocol_version": f"{major}.{minor}",
                 "api_version": wire.VERSION,
                 "profile": profile,
-                "rate_hz": e.rate_hz,
-                "bus": {"interface": e.bus.interface, "channel": e.bus.channel},
-                "estimator": Estimator(e.coeffs.estimator).name.lower(),
-                "omega_q_hz": e.coeffs.params.omega_q / (2 * math.pi),
-                "kp": e.coeffs.params.pd.kp,
-                "kd": e.coeffs.params.pd.kd,
-                "feedforward": e.coeffs.params.pd.feedforward,
+                "rate_hz": link.rate_hz,
+                "bus": {"interface": info.get("interface"), "channel": info.get("channel")},
+                "estimator": Estimator(link.coeffs.estimator).name.lower(),
+                "omega_q_hz": params.omega_q / (2 * math.pi),
+                "kp": params.pd.kp,
+                "kd": params.pd.kd,
+                "feedforward": params.pd.feedforward,
                 **(more or {}),
             },
             can_format=self.cfg.recording.can_log_format,
             buffer_cycles=self.cfg.recording.buffer_cycles,
-            channel=str(e.bus.channel),
+            channel=str(info.get("channel", "can0")),
             writer="process",  # formatting in a process of its own: the loop keeps the GIL
         )
         rec.start()
         self.recorder = rec
+        if rec.can_format != "none":
+            link.request("capture_frames", True)  # the loop copies raw frames only while recording
         return {"directory": str(directory)}
 
     def _record_stop(self) -> Any:
@@ -734,7 +801,7 @@ class ApiServer:
         req = self._begin_record_stop()
         raise _Later(Pending(None, time.monotonic() + RECORDING_STOP_TIMEOUT_S, req))
 
-    def _begin_record_stop(self, loop_metrics: dict[str, Any] | None = None) -> Request:
+    def _begin_record_stop(self, loop_metrics: dict[str, Any] | None = None) -> LoopRequest:
         """Close the recording in a thread of its own (the writer may have seconds of backlog to
         write: no client waits for that but the one asking); its Request is done when closed."""
         assert self.recorder is not None
@@ -742,10 +809,11 @@ class ApiServer:
         if req is None:
             rec = self.recorder
             self._record_profile_from = None
-            req = Request(lambda _now: None, done=_WakingEvent(self._wake))
+            self.link.request("capture_frames", False)
+            req = LoopRequest(0, "record_stop", done=_WakingEvent(self._wake))
             self._stopping = req
 
-            def close(req: Request = req) -> None:
+            def close(req: LoopRequest = req) -> None:
                 try:
                     req.result = rec.stop({"loop_metrics": loop_metrics} if loop_metrics else {})
                     self.last_recording = req.result
@@ -759,85 +827,58 @@ class ApiServer:
             threading.Thread(target=close, name="sea-rec-stop", daemon=True).start()
         return req
 
-    _loop_cache: tuple[float, LoopStats, Distribution, Distribution, Distribution] | None = None
-
-    def _loop_dists(self, stats: LoopStats) -> tuple[Distribution, Distribution, Distribution]:
-        """Lateness, work and read-ahead distributions, recomputed at most every
-        LOOP_STATS_MAX_AGE_S: they cover the last 65536 cycles, sorting them costs ~1 ms, and a
-        dashboard asks at 10 Hz."""
-        now = time.monotonic()
-        cached = self._loop_cache
-        if cached is None or cached[1] is not stats or now - cached[0] > LOOP_STATS_MAX_AGE_S:
-            cached = (
-                now,
-                stats,
-                _dist_us(stats, stats.lateness),
-                _dist_us(stats, stats.work),
-                _dist_us(stats, stats.read_ahead),
-            )
-            self._loop_cache = cached
-        return cached[2], cached[3], cached[4]
+    def _loop_dists(self) -> tuple[Distribution, Distribution]:
+        """Lateness and work distributions of the recent cycles, from the telemetry this
+        process follows (the loop computes no percentile: that costs a millisecond)."""
+        n = min(self._timed, TIMING_WINDOW)
+        return _dist(self._lateness[:n]), _dist(self._work[:n])
 
     def status(self) -> dict[str, Any]:
-        """A snapshot for `sea status` and the dashboard (read without stopping the loop)."""
-        e = self.engine
-        act = e.actuator
-        stats = e.loop_stats
-        latest = e.telemetry.latest()
-        latched = e.safety.latched
-        params = e.coeffs.params
+        """A snapshot for `sea status` and the dashboard: the loop's state (at most
+        SNAPSHOT_MAX_AGE_S old, the lifecycle and trip from this very cycle) and the service's."""
+        link = self.link
+        loop_state = link.snapshot()
+        latest = link.telemetry.latest()
+        params = link.coeffs.params
         lim = self.cfg.limits
+        lifecycle = loop_state.get("lifecycle", Lifecycle.UNCONFIGURED.value)
+        trip, trip_code = loop_state.get("trip"), loop_state.get("trip_code", 0)
+        if latest is not None:  # fresher than the snapshot
+            lifecycle = LIFECYCLES[int(latest[FIELD_INDEX["lifecycle"]])].value
+            trip_code = int(latest[FIELD_INDEX["trip"]])
+            trip = TripReason(trip_code).name if trip_code else None
         out: dict[str, Any] = {
-            "lifecycle": act.state.value,
-            "actuator_error": act.error,
+            "lifecycle": lifecycle,
+            "actuator_error": loop_state.get("actuator_error", ""),
             "actuator_id": self.cfg.actuator.id,
             "calibration_id": self.calibration_id,
-            "enabled": act.state is Lifecycle.ACTIVE,
-            "drive_state": _enum_name(DriveState, act.drive.drive_state),
-            "drive_fault": act.drive.fault_code,
-            "active_limit": act.drive.active_limit,
-            "trip": None if latched is None else latched.name,
-            "trip_code": 0 if latched is None else int(latched),
-            "trip_detail": e.trip_detail,
-            "trip_time": e.trip_time if latched is not None else None,
-            "estimator": Estimator(e.coeffs.estimator).name.lower(),
+            "enabled": lifecycle == Lifecycle.ACTIVE.value,
+            "drive_state": loop_state.get("drive_state"),
+            "drive_fault": loop_state.get("drive_fault"),
+            "active_limit": loop_state.get("active_limit"),
+            "trip": trip,
+            "trip_code": trip_code,
+            "trip_detail": loop_state.get("trip_detail", "") if trip else "",
+            "trip_time": loop_state.get("trip_time") if trip else None,
+            "estimator": Estimator(link.coeffs.estimator).name.lower(),
             "omega_q_hz": params.omega_q / (2 * math.pi),
             "kp": params.pd.kp,
             "kd": params.pd.kd,
             "feedforward": params.pd.feedforward,
-            "rate_hz": e.rate_hz,
-            "cycle": e.cycle_count,
-            "time": e.now,
-            "profile": e.profile_name if e.profile_start >= 0 else None,
-            "profile_progress": _progress(e),
+            "rate_hz": link.rate_hz,
+            "cycle": int(latest[FIELD_INDEX["cycle"]]) if latest is not None else loop_state.get("cycle", 0),
+            "time": float(latest[FIELD_INDEX["t"]]) if latest is not None else loop_state.get("time", 0.0),
+            "profile": loop_state.get("profile"),
+            "profile_progress": loop_state.get("profile_progress"),
             "recording": None
             if self.recorder is None
             else {**self.recorder.summary(), "stopping": self._stopping is not None},
             "last_recording": self.last_recording or None,
-            "torque_sensor": act.tsensor.present,
-            "events": [f"{t:.3f} {text}" for t, text in e.events[-10:]],
-            "frames": {
-                "total": act.counters.frames,
-                "unknown_id": act.counters.unknown_id,
-                "bad_length": act.counters.bad_length,
-                "bad_value": act.counters.bad_value,
-                "error_frames": act.counters.error_frames,
-                "per_node": {str(k): v for k, v in act.counters.per_node.items()},
-                "lost_drive": act.drive.seq.lost,
-                "lost_spring": act.spring.seq.lost,
-                "lost_tsensor": act.tsensor.seq.lost,
-                "stale_drive": act.drive.seq.repeats,
-                "stale_spring": act.spring.seq.repeats,
-                "stale_tsensor": act.tsensor.seq.repeats,
-                "last_error": act.counters.last_error,
-            },
+            "torque_sensor": loop_state.get("torque_sensor"),
+            "events": loop_state.get("events", []),
+            "frames": loop_state.get("frames", {}),
             "bus": {
-                "interface": e.bus.interface,
-                "channel": e.bus.channel,
-                "sent": e.bus.sent,
-                "state": e.bus.state,
-                "error": e.bus_error,
-                "send_errors": e.send_errors,
+                **loop_state.get("bus", {}),
                 "bitrate": self.cfg.bus.bitrate,
                 "node_ids": {
                     "drive": self.cfg.bus.node_ids.drive,
@@ -853,10 +894,11 @@ class ApiServer:
                 "sample_age_max": lim.sample_age_max,
                 "sensor_disagreement_max": lim.sensor_disagreement_max,
             },
-            "last_profile": e.last_profile,
+            "last_profile": self.last_profile,
             "api": {
                 "version": wire.VERSION,
                 "clients": len(self.clients),
+                "limited_clients": self.limited_clients,
                 "requests": self.requests,
                 "errors": self.errors,
                 "auth_failures": self.auth_failures,
@@ -864,72 +906,130 @@ class ApiServer:
                 "loop_guard_us": self.loop_guard_s * 1e6 if self.loop is not None else 0.0,
                 "gave_way_s": self.gave_way_s,
                 "subscribers": [
-                    {"transport": c.transport, "rate_hz": e.rate_hz / c.decimation, "dropped": c.dropped}
+                    {"transport": c.transport, "rate_hz": link.rate_hz / c.decimation, "dropped": c.dropped}
                     for c in self.clients.values()
-                    if c.cursor is not None
+                    if c.cursor
                 ],
             },
+            "processes": self.processes(),
+            "ring": {
+                "size": link.telemetry.size,
+                "written": link.telemetry.count,
+                "dropped": self.telemetry_lost,
+                "can_size": link.can_ring.ring.size,
+            },
+            "service": loop_state.get("service", {}),
         }
-        if stats is not None:
-            lat, work, ahead = self._loop_dists(stats)
-            out["loop"] = {
-                "lateness_us": {
-                    "p50": lat.p50_us,
-                    "p99": lat.p99_us,
-                    "p999": lat.p999_us,
-                    "max": lat.max_us,
-                },
-                "work_us": {
-                    "p50": work.p50_us,
-                    "p99": work.p99_us,
-                    "p999": work.p999_us,
-                    "max": work.max_us,
-                },
-                # the bus read and decoded before each deadline (loop.read_ahead), not in work_us
-                "read_ahead_us": {
-                    "p50": ahead.p50_us,
-                    "p99": ahead.p99_us,
-                    "p999": ahead.p999_us,
-                    "max": ahead.max_us,
-                },
-                "overruns": stats.overruns,
-                "missed": stats.missed,
-                "miss_rate": stats.miss_rate,
-                "cycles": stats.cycles,
-            }
+        counters = loop_state.get("loop", {})
+        lat, work = self._loop_dists()
+        out["loop"] = {
+            "lateness_us": {"p50": lat.p50_us, "p99": lat.p99_us, "p999": lat.p999_us, "max": lat.max_us},
+            "work_us": {"p50": work.p50_us, "p99": work.p99_us, "p999": work.p999_us, "max": work.max_us},
+            "read_ahead_us_last": counters.get("read_ahead_us_last"),
+            "overruns": counters.get("overruns", 0),
+            "missed": counters.get("missed", 0),
+            "miss_rate": counters.get("miss_rate", 0.0),
+            "cycles": counters.get("cycles", 0),
+        }
         if latest is not None:
             out["telemetry"] = dict(zip(FIELDS, latest, strict=True))
         return out
 
+    def processes(self) -> dict[str, Any]:
+        """Each process of the daemon: pid, resident memory, alive."""
+        loop_pid = int(self.link.info.get("pid", 0))
+        own = os.getpid()
+        out = {"service": _process(own)}
+        out["loop"] = _process(loop_pid) if loop_pid else {"pid": None, "alive": False, "rss_mib": None}
+        out["loop"]["separate"] = loop_pid != own
+        return out
+
+    # -- following the loop's telemetry ---------------------------------------------------------
+
+    def _follow_telemetry(self) -> None:
+        """Read what the loop wrote since the last turn, once for everyone: loop timing and the
+        running profile's metrics here, the subscribers' batches in `_push_telemetry`."""
+        cur = self._follow
+        lost = cur.lost
+        fresh = cur.read()
+        if cur.lost != lost:
+            self.telemetry_lost += cur.lost - lost
+            for c in self.clients.values():
+                if c.cursor:
+                    c.dropped += (cur.lost - lost) // c.decimation
+        metrics = self._metrics
+        i_late, i_work, i_k = FIELD_INDEX["lateness_us"], FIELD_INDEX["work_us"], FIELD_INDEX["profile_cycle"]
+        i_ref, i_sensor = FIELD_INDEX["tau_ref"], FIELD_INDEX["tau_sensor"]
+        est = [FIELD_INDEX[n] for n in ("tau_hat", "tau_dfm", "tau_mdob", "tau_tfob", "tau_kalman")]
+        for r in fresh:
+            j = self._timed % TIMING_WINDOW
+            self._lateness[j] = r[i_late] * 1e-6
+            self._work[j] = r[i_work] * 1e-6
+            self._timed += 1
+            if metrics is not None and r[i_k] >= 0:
+                metrics.update(r[i_k], r[i_ref], r[i_sensor], tuple(r[i] for i in est))
+        if any(c.cursor for c in self.clients.values()):
+            self._fresh.extend(fresh)
+        self._finish_profile()
+
+    def _finish_profile(self) -> None:
+        """The loop said the profile ended: once its last cycle has been read, close the metrics."""
+        end = self.link.last_profile_end
+        if self._metrics is None or end is None or not self.link.profile_done.is_set():
+            return
+        how_info, end_cycle = end
+        if self._follow.position < end_cycle:
+            return  # its last records are still to come
+        how = (how_info or {}).get("how", "finished")
+        result = self._metrics.result(how, self.link.rate_hz)
+        result["cycles"] = (how_info or {}).get("cycles")
+        self.last_profile = result
+        self._metrics = None
+        self._wake()
+
     # -- output ----------------------------------------------------------------------------------
 
     def _give_way(self) -> None:
-        """Before a stretch of Python work: wait while the loop is about to wake or in its cycle."""
+        """Before a stretch of Python work: wait while a loop thread of this process is about to
+        wake or in its cycle (thread mode only; a loop process shares no GIL with us)."""
         if self.loop is not None and self.loop_guard_s > 0.0:
             self.gave_way_s += self.loop.give_way(self.loop_guard_s)
 
     def _push_telemetry(self) -> None:
-        for client in list(self.clients.values()):
-            cur = client.cursor
-            if cur is None or client.closing:
+        """Batches to subscribers at most every TELEMETRY_PUSH_S: each distinct (fields,
+        decimation) encoded once per batch, and nothing encoded for a client not reading."""
+        fresh = self._fresh
+        now = time.monotonic()
+        subs = [c for c in self.clients.values() if c.cursor and not c.closing]
+        if not fresh or not subs:
+            self._fresh = []
+            return
+        if all(now - c.pushed_at < TELEMETRY_PUSH_S for c in subs) and len(fresh) < TELEMETRY_BATCH_MAX:
+            return  # keep them for the next push
+        self._fresh = []
+        self._give_way()
+        encoded: dict[tuple[tuple[int, ...] | None, int, int], tuple[bytes, int]] = {}
+        first = self._follow.position - len(fresh)  # ring number of fresh[0]
+        i_cycle = FIELD_INDEX["cycle"]
+        for client in subs:
+            start = max(0, client.subscribed_at - first)
+            if start >= len(fresh):
                 continue
-            self._give_way()
-            lost_before = cur.lost
-            records = cur.read(TELEMETRY_BATCH_MAX * client.decimation)
-            client.dropped += (cur.lost - lost_before) // client.decimation
-            if not records:
+            key = (client.fields, client.decimation, start)
+            if key not in encoded:
+                picked = [r for r in fresh[start:] if r[i_cycle] % client.decimation == 0]
+                if client.fields is not None:
+                    idx = client.fields
+                    picked = [tuple(r[i] for i in idx) for r in picked]
+                encoded[key] = (wire.encode_records(picked), len(picked)) if picked else (b"", 0)
+            body, n = encoded[key]
+            if not n:
                 continue
-            picked = [r for r in records if r[1] % client.decimation == 0]
-            if client.fields is not None:
-                idx = client.fields
-                picked = [tuple(r[i] for i in idx) for r in picked]
-            if not picked:
+            if len(client.outbuf) > TELEMETRY_BACKLOG_MAX:
+                client.dropped += n  # the client is not reading: drop, never queue
                 continue
-            line = wire.encode_telemetry(picked, client.dropped)
-            if len(client.outbuf) + len(line) > TELEMETRY_BACKLOG_MAX:
-                client.dropped += len(picked)  # the client is not reading: drop, never queue
-                continue
-            self._send(client, line)
+            client.pushed_at = now
+            self._send(client, wire.telemetry_line(body, client.dropped))
 
     def _send(self, client: Client, data: bytes) -> None:
         if len(client.outbuf) + len(data) > OUT_BUFFER_MAX:
@@ -957,24 +1057,36 @@ class ApiServer:
         fd = client.sock.fileno()
         client.pending = None
         client.closing = True
-        self.clients.pop(fd, None)
+        if self.clients.pop(fd, None) is not None and client.limited:
+            self.limited_clients -= 1
         with contextlib.suppress(KeyError, ValueError, OSError):
             self.selector.unregister(client.sock)
         client.sock.close()
 
 
-def _dist_us(stats: LoopStats, series: array[float]) -> Distribution:
-    """LoopStats' percentiles computed by numpy, which releases the GIL: the pure-Python sort of
-    65536 cycles held it ~10 ms per status call, so every `status` caused loop overruns."""
-    n = min(stats.cycles, stats.size)
+def _dist(seconds: np.ndarray[Any, np.dtype[np.float64]]) -> Distribution:
+    """Nearest-rank percentiles [us] of a series in seconds."""
+    n = int(seconds.size)
     if n == 0:
         return Distribution(0.0, 0.0, 0.0, 0.0, 0)
-    v = np.sort(np.frombuffer(series, dtype=np.float64)[:n])  # a copy: the loop keeps writing
+    v = np.sort(seconds)
 
     def q(p: float) -> float:
         return float(v[min(n - 1, math.ceil(p * n) - 1)]) * 1e6
 
     return Distribution(q(0.5), q(0.99), q(0.999), float(v[-1]) * 1e6, n)
+
+
+def _process(pid: int) -> dict[str, Any]:
+    """pid, alive and resident memory [MiB] of a process, from /proc."""
+    try:
+        with open(f"/proc/{pid}/status", encoding="ascii", errors="replace") as fh:
+            fields = dict(line.split(":", 1) for line in fh if ":" in line)
+    except OSError:
+        return {"pid": pid, "alive": False, "rss_mib": None}
+    rss_kib = float(fields.get("VmRSS", "0 kB").split()[0])
+    state = fields.get("State", "").strip()
+    return {"pid": pid, "alive": not state.startswith("Z"), "rss_mib": rss_kib / 1024.0}
 
 
 def _fields(obj: Any) -> dict[str, Any]:
@@ -993,19 +1105,6 @@ def _safe(name: str) -> str:
     """A profile name made fit for a run folder name."""
     cleaned = re.sub(r"[^A-Za-z0-9_.-]+", "-", name).strip("-.") or "profile"
     return cleaned[:60]
-
-
-def _progress(e: Engine) -> float | None:
-    if e.profile_start < 0 or not e.profile_ref:
-        return None
-    return max(0.0, min(1.0, (e.cycle_count - e.profile_start) / len(e.profile_ref)))
-
-
-def _enum_name(enum: Any, value: int) -> str:
-    try:
-        return str(enum(value).name)
-    except ValueError:
-        return str(value)
 
 
 def _stamp() -> str:

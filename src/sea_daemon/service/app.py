@@ -1,17 +1,21 @@
-"""The daemon process: ordered start, the real-time loop, the API, and reverse stop in `finally`.
+"""The daemon: a service process and the loop, ordered start and reverse stop in `finally`.
 
-Start: config (given) -> bus -> devices (configure: boards answer, versions checked) -> loop ->
-API -> readiness (systemd NOTIFY_SOCKET). Stop, in reverse, always: the API closes, the drive is
-commanded to zero torque and disabled (ESTOP on the bus when the stop is a trip or a signal),
-the loop ends, the bus closes.
+Start: config (given) -> calibration -> law design -> the loop (its own process, or a thread with
+`loop.process: false`) opens the bus and builds the devices -> configure (boards answer,
+versions checked) -> API -> readiness (systemd NOTIFY_SOCKET). Stop, in reverse, always: the
+loop is told to disable (ESTOP on the bus when the stop is a trip or a signal) before anything
+slow, the API closes, the loop ends, the simulator goes.
+
+This process, the service process, holds the API, telemetry fan-out, recording, profile
+validation and status; the loop holds the bus, devices, engine and e-stop inputs, and they meet
+only through a `LoopLink` (`service.link`, `service.loop_process`).
 
 With `sim=True` the simulated SEA is started with the daemon, in one of two places:
 - `sim_process=True` (what `sea daemon --sim` does): `sea sim` in a child process, at SCHED_FIFO
-  one below the loop, on a `sea_pipe` link (`sea_daemon.pipebus`). The simulator has its own GIL,
-  so none of its work lands in the loop's cycle; the child dies with the daemon (PDEATHSIG).
-- otherwise: in a thread of this process on the bus named by `interface` (the in-process
-  `loopback` or python-can's `virtual`). It shares the GIL with the loop; tests use it because
-  it starts in milliseconds rather than the child's second of imports.
+  one below the loop, on a `sea_pipe` link (`sea_daemon.pipebus`); the child dies with the
+  daemon (PDEATHSIG).
+- otherwise: in a thread beside the loop on the bus named by `interface` (the in-process
+  `loopback` or python-can's `virtual`); tests use it because it starts in milliseconds.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import pickle
 import signal
 import socket
 import subprocess
@@ -29,26 +34,29 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-import can
-
-from sea_daemon.canbus import CanBus
 from sea_daemon.config import Config, to_mapping
+from sea_daemon.control.law import make_law
 from sea_daemon.devices.actuator import Lifecycle
 from sea_daemon.errors import DeviceError, SeaError
 from sea_daemon.protocol.codec import Codec, load_codec
-from sea_daemon.runtime.clock import MonotonicClock
-from sea_daemon.runtime.loop import FixedRateLoop, LoopStats
-from sea_daemon.runtime.rt import RealtimeReport, apply_realtime
+from sea_daemon.runtime.loop import FixedRateLoop
 from sea_daemon.service.api import ApiServer
-from sea_daemon.service.engine import Engine
-from sea_daemon.service.recorder import CanRing
-from sea_daemon.service.telemetry import FIELDS
+from sea_daemon.service.engine import Engine, law_params
+from sea_daemon.service.link import LoopFailed, LoopLink
+from sea_daemon.service.loop_process import LoopSetup, run_loop
+from sea_daemon.service.shm import layout, make_buffer
+from sea_daemon.service.sockpath import ESTOP_SUFFIX, claim_socket_path, default_socket_path
 
 log = logging.getLogger(__name__)
 
 #: How long boards may take to answer the version request (asked again every 0.5 s meanwhile).
 CONFIGURE_WAIT_S = 10.0
+#: The loop's start: imports, bus, and its real-time set-up (mlockall can take seconds under TCG).
 LOOP_START_WAIT_S = 60.0
+LOOP_STOP_WAIT_S = 3.0
+#: The command channel's socket buffers (a profile's plan is a few KiB; answers are small).
+CHANNEL_BUFFER_BYTES = 1 << 20
+
 #: How long the simulator's child process may take to open its end of the link (imports).
 SIM_START_WAIT_S = 30.0
 PR_SET_PDEATHSIG = 1
@@ -97,20 +105,24 @@ class Daemon:
     rate_hz: float | None = None
     calibration_id: str = ""
     force_calibration: bool = False
-    engine: Engine | None = None
+    loop_process: bool | None = None  # None: loop.process from the config
+    link: LoopLink | None = None
     api: ApiServer | None = None
-    bus: CanBus | None = None
-    loop: FixedRateLoop | None = None
-    rt_report: RealtimeReport | None = None
+    engine: Engine | None = None  # only when the loop is a thread of this process
+    loop: FixedRateLoop | None = None  # likewise
     stop_event: threading.Event = field(default_factory=threading.Event)
     shutdown: threading.Event = field(default_factory=threading.Event)
+    _loop_child: subprocess.Popen[bytes] | None = None
     _loop_thread: threading.Thread | None = None
-    _sim_thread: threading.Thread | None = None
-    _sim_stop: threading.Event = field(default_factory=threading.Event)
-    _sim_bus: Any = None
     _sim_child: subprocess.Popen[bytes] | None = None
     _sim_dir: tempfile.TemporaryDirectory[str] | None = None
     _loop_error: BaseException | None = None
+    _shared: Any = None
+
+    @property
+    def separate_loop(self) -> bool:
+        """The loop runs in a process of its own."""
+        return self.cfg.loop.process if self.loop_process is None else self.loop_process
 
     def start(self) -> None:
         """Ordered start; raises a SeaError subclass (with its exit code) on failure."""
@@ -123,115 +135,118 @@ class Daemon:
             force = self.force_calibration
             cfg, cal = apply_calibration(cfg, cfg.calibration, codec.protocol_version, force=force)
             self.cfg, self.calibration_id = cfg, cal.id
+        api_path = self.socket_path or cfg.api.socket_path or default_socket_path()
+        claim_socket_path(api_path)  # before anything opens the bus: another daemon, a symlink...
+        rate = self.rate_hz or cfg.loop.rate_hz
+        coeffs = make_law(law_params(cfg, rate))  # designed here (scipy); the loop gets numbers
+        nbytes, _, _ = layout(cfg.loop.telemetry_ring)
+        shm_fd, self._shared = make_buffer(nbytes)
+        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        for s in (ours, theirs):
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, CHANNEL_BUFFER_BYTES)
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, CHANNEL_BUFFER_BYTES)
+        link = self.link = LoopLink(ours, self._shared, cfg, coeffs)
         if self.sim and self.sim_process:
             self.interface = "sea_pipe"
-        elif self.sim:
-            self._start_sim(codec)
-        self.bus = CanBus(
+        setup = LoopSetup(
+            cfg,
+            coeffs,
+            rate,
             self.interface,
             self.channel,
-            cfg.bus.bitrate,
-            receive_buffer_bytes=cfg.bus.receive_buffer_bytes,
-            raw=self._loopback() if self.interface == "loopback" else None,
+            estop_path=api_path + ESTOP_SUFFIX,
+            sim_thread=self.sim and not self.sim_process,
         )
+        if self.separate_loop:
+            self._spawn_loop(setup, theirs, shm_fd)
+        else:
+            os.close(shm_fd)
+            self._loop_thread = threading.Thread(
+                target=self._run_loop_thread, args=(setup, theirs), name="sea-loop", daemon=True
+            )
+            self._loop_thread.start()
+        try:
+            info = link.wait_ready(LOOP_START_WAIT_S, alive=self._loop_alive)
+        except LoopFailed as exc:
+            raise DeviceError(f"control loop did not start: {exc}") from exc
         if self.sim and self.sim_process:
-            self._start_sim_process()
-        engine = Engine(cfg, codec, self.bus, self.rate_hz)
-        self.engine = engine
-        engine.telemetry.prefill(len(FIELDS))  # the ring's memory up front: RSS flat from start
-        bus = self.bus
-        # SocketCAN: kernel receive filters, frames of other ids never reach the loop (error
-        # frames do); other backends deliver everything and the actuator counts unknown ids
-        bus.set_receive_ids(engine.actuator.receive_ids())
-        can_ring = CanRing(4096)
-        engine.on_frames = can_ring.push
-        stats = LoopStats()
-        engine.loop_stats = stats
-
-        def cycle(now: float, period: float) -> None:
-            engine.lateness = stats.last_lateness
-            engine.work = stats.last_work
-            engine.consecutive_overruns = stats.consecutive_overruns
-            engine.bus_off = bus.bus_off  # from error frames drained in the previous cycle
-            engine.cycle(now, period)
-
-        rt = cfg.loop.realtime
-        self.loop = FixedRateLoop(
-            cycle,
-            engine.rate_hz,
-            MonotonicClock(),
-            spin_s=rt.spin_us * 1e-6,
-            stats=stats,
-            read_ahead=engine.read_ahead if cfg.loop.read_ahead else None,
-        )
-        self._loop_thread = threading.Thread(target=self._run_loop, name="sea-loop", daemon=True)
-        self._loop_thread.start()
-        # The loop's real-time set-up (mlockall of the whole process) can take seconds on a slow
-        # or emulated machine: wait for the loop to take the request, not a fixed 2 s.
-        engine.submit(engine.actuator.configure, timeout=None)
-        deadline = time.monotonic() + LOOP_START_WAIT_S
-        while engine.actuator.state is Lifecycle.UNCONFIGURED and time.monotonic() < deadline:
-            if not self._loop_thread.is_alive():
-                raise DeviceError(f"control loop died at start: {self._loop_error!r}")
-            time.sleep(0.01)
-        if engine.actuator.state is Lifecycle.UNCONFIGURED:
-            raise DeviceError(f"control loop did not start within {LOOP_START_WAIT_S:.0f} s")
-        deadline = time.monotonic() + CONFIGURE_WAIT_S
-        act = engine.actuator
-        while time.monotonic() < deadline:
-            if act.state is Lifecycle.ERROR and act.error.startswith("no VERSION answer"):
-                # boards still booting (or a slow bus): ask again until the deadline
-                engine.submit(act.configure, timeout=None)
-                while act.state is Lifecycle.ERROR and time.monotonic() < deadline:
-                    time.sleep(0.01)
-            elif act.state is not Lifecycle.CONFIGURING:
-                break
-            time.sleep(0.01)
-        if engine.actuator.state is not Lifecycle.INACTIVE:
-            raise DeviceError(f"boards not ready: {engine.actuator.error or engine.actuator.state.value}")
-        self.api = ApiServer(engine, cfg, self.socket_path, can_ring, self.calibration_id, self.loop)
+            self._start_sim_process(1 - int(info.get("bus_end", 0)))
+        self._configure()
+        # a loop thread shares this process's GIL: the API gives way to its cycles then
+        self.api = ApiServer(link, cfg, api_path, self.calibration_id, loop=self.loop)
         self.api.start()
         sd_notify("READY=1")
         log.info(
-            "daemon ready: %s:%s at %.0f Hz, estimator %s, API %s",
-            self.interface,
+            "daemon ready: %s:%s at %.0f Hz, estimator %s, API %s, loop %s",
+            setup.interface,
             self.channel,
-            engine.rate_hz,
+            link.rate_hz,
             cfg.control.estimator,
             self.api.path,
+            f"process {info.get('pid')}" if self.separate_loop else "thread",
         )
 
-    def _start_sim(self, codec: Codec) -> None:
-        from sea_daemon.sim.bench import SimulatedSea
-        from sea_daemon.sim.runner import run_realtime
+    def _spawn_loop(self, setup: LoopSetup, theirs: socket.socket, shm_fd: int) -> None:
+        """`python -m sea_daemon.service.loop_process` with the channel and the rings inherited."""
+        assert self.link is not None
+        cmd = [sys.executable, "-m", "sea_daemon.service.loop_process"]
+        cmd += ["--sock", str(theirs.fileno()), "--shm", str(shm_fd)]
+        self._loop_child = subprocess.Popen(
+            cmd, stdin=subprocess.DEVNULL, pass_fds=(theirs.fileno(), shm_fd), close_fds=True
+        )
+        theirs.close()
+        os.close(shm_fd)
+        self.link.sock.setblocking(True)
+        try:
+            self.link.sock.sendall(pickle.dumps(setup, protocol=pickle.HIGHEST_PROTOCOL))
+        finally:
+            self.link.sock.setblocking(False)
 
-        if self.interface == "loopback":
-            self._sim_bus = self._loopback()
-        else:
-            self._sim_bus = can.Bus(interface="virtual", channel=self.channel, ignore_config=True)
-        sim = SimulatedSea(self.cfg, self._sim_bus, codec, None, start_time=MonotonicClock().now())
-        priority = self.cfg.loop.realtime.sched_fifo_priority - 1
+    def _run_loop_thread(self, setup: LoopSetup, theirs: socket.socket) -> None:
+        try:
+            run_loop(setup, theirs, self._shared, self.stop_event, on_engine=self._got_engine)
+        except BaseException as exc:
+            self._loop_error = exc
+            log.exception("control loop died")
+            with contextlib.suppress(OSError):
+                theirs.send(pickle.dumps(("failed", f"{type(exc).__name__}: {exc}")))
+            self.shutdown.set()
+        finally:
+            theirs.close()
 
-        def serve() -> None:
-            # the simulated boards answer within the loop's cycle only if the kernel runs them
-            # promptly: SCHED_FIFO just below the loop when permitted (measured: lateness p99
-            # 2.3-3.7 ms -> 0.58 ms on this project's 2-vCPU machines); else stay as we are
-            if priority > 0:
-                with contextlib.suppress(OSError, AttributeError):
-                    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-            run_realtime(sim, MonotonicClock(), self._sim_stop)
+    def _got_engine(self, engine: Engine, loop: FixedRateLoop) -> None:
+        self.engine, self.loop = engine, loop
 
-        self._sim_thread = threading.Thread(target=serve, name="sea-sim", daemon=True)
-        self._sim_thread.start()
+    def _loop_alive(self) -> bool:
+        if self._loop_child is not None:
+            return self._loop_child.poll() is None
+        return self._loop_thread is not None and self._loop_thread.is_alive()
 
-    def _start_sim_process(self) -> None:
+    def _configure(self) -> None:
+        """Ask the boards for their versions until they answer or CONFIGURE_WAIT_S passes."""
+        link = self.link
+        assert link is not None
+        link.call("configure", timeout=LOOP_START_WAIT_S)
+        deadline = time.monotonic() + CONFIGURE_WAIT_S
+        state = link.fresh_snapshot()
+        while time.monotonic() < deadline:
+            lifecycle, error = state.get("lifecycle"), state.get("actuator_error", "")
+            if lifecycle == Lifecycle.ERROR.value and error.startswith("no VERSION answer"):
+                link.call("configure")  # boards still booting (or a slow bus): ask again
+            elif lifecycle != Lifecycle.CONFIGURING.value:
+                break
+            time.sleep(0.02)
+            state = link.fresh_snapshot()
+        if state.get("lifecycle") != Lifecycle.INACTIVE.value:
+            raise DeviceError(f"boards not ready: {state.get('actuator_error') or state.get('lifecycle')}")
+
+    def _start_sim_process(self, peer_end: int) -> None:
         """`sea sim` on the other end of this daemon's `sea_pipe` link, in a child process; wait
         until it has opened its end (its output goes to a log file, quoted if it fails)."""
         import yaml
 
         from sea_daemon.pipebus import peer_present
 
-        assert self.bus is not None
         mapping = to_mapping(self.cfg)
         mapping["calibration"] = ""  # the plant is the config's `sim` section, not a calibration
         self._sim_dir = tempfile.TemporaryDirectory(prefix="sea-sim-")
@@ -252,7 +267,6 @@ class Daemon:
                 stderr=subprocess.STDOUT,
                 preexec_fn=_die_with_parent,
             )
-        peer_end = 1 - int(getattr(self.bus.raw, "end", 0))
         deadline = time.monotonic() + SIM_START_WAIT_S
         while not peer_present(self.channel, peer_end):
             if self._sim_child.poll() is not None or time.monotonic() > deadline:
@@ -277,67 +291,50 @@ class Daemon:
             self._sim_dir.cleanup()
             self._sim_dir = None
 
-    def _loopback(self) -> can.BusABC:
-        """An in-process `LoopbackBus` on this daemon's channel: `sea daemon --sim`'s bus.
-
-        python-can's `virtual` bus deep-copies every frame and shares its queue locks with the
-        simulator thread: the loop's work per cycle was 143 us p50 on it, 73 us on the loopback."""
-        from sea_daemon.sim.loopback import LoopbackBus
-
-        return LoopbackBus(self.channel)
-
-    def _run_loop(self) -> None:
-        assert self.loop is not None
-        try:
-            self.rt_report = apply_realtime(self.cfg.loop.realtime)
-            self.loop.run(self.stop_event)
-        except BaseException as exc:
-            self._loop_error = exc
-            log.exception("control loop died")
-            self.shutdown.set()
-
     def wait(self, duration: float | None = None) -> None:
         """Block until a signal, a loop failure or `duration` seconds."""
-        self.shutdown.wait(duration)
+        end = None if duration is None else time.monotonic() + duration
+        while not self.shutdown.is_set():
+            left = 0.2 if end is None else min(0.2, end - time.monotonic())
+            if left <= 0:
+                return
+            self.shutdown.wait(left)
+            if not self._loop_alive():
+                self._loop_error = self._loop_error or DeviceError("the control loop exited")
+                log.error("the control loop exited (%s)", self.link.failure if self.link else "")
+                return
 
     def stop(self, estop: bool = False) -> None:
-        """Stop: zero torque + disable (+ ESTOP) first, then API, loop, bus, simulator.
+        """Stop: zero torque + disable (+ ESTOP) first, then API, loop, simulator.
 
         The safe command goes out before anything slow (closing clients and recordings took up to
         0.3 s), so a SIGTERM never leaves torque applied while the daemon tidies up.
         """
         sd_notify("STOPPING=1")
-        engine = self.engine
-        loop_alive = self._loop_thread is not None and self._loop_thread.is_alive()
-        if engine is not None and loop_alive:
-            with contextlib.suppress(Exception):
-                engine.submit(engine.do_estop if estop else engine.do_disable, timeout=0.5)
-                # a few cycles so the disabling commands reach the drive
-                time.sleep(max(0.01, 5.0 / engine.rate_hz))
-        elif engine is not None and self.bus is not None:
-            # the loop is gone: send the safe command ourselves
-            with contextlib.suppress(Exception):
-                engine.actuator.deactivate("shutdown")
-                for fid, data in engine.actuator.outgoing(0.0):
-                    self.bus.send(fid, data)
-                fid, data = engine.actuator.estop_frame(3)
-                self.bus.send(fid, data)
+        link = self.link
+        if link is not None and self._loop_alive():
+            link.request("shutdown", estop)  # the loop disables, runs a few cycles, and stops
         if self.api is not None:
             self.api.stop()
             self.api = None
-        self.stop_event.set()
+        if self._loop_child is not None:
+            try:
+                self._loop_child.wait(timeout=LOOP_STOP_WAIT_S)
+            except subprocess.TimeoutExpired:
+                log.error("the loop process did not stop: SIGTERM")
+                self._loop_child.terminate()
+                try:
+                    self._loop_child.wait(timeout=2.0)
+                except subprocess.TimeoutExpired:
+                    self._loop_child.kill()
+                    self._loop_child.wait(timeout=2.0)
+            self._loop_child = None
         if self._loop_thread is not None:
+            self._loop_thread.join(timeout=LOOP_STOP_WAIT_S)
+            self.stop_event.set()
             self._loop_thread.join(timeout=2.0)
-        if self.rt_report is not None:
-            self.rt_report.release()  # idle CPUs may halt again
-        if self.bus is not None:
-            self.bus.close()
-        self._sim_stop.set()
-        if self._sim_thread is not None:
-            self._sim_thread.join(timeout=2.0)
-        if self._sim_bus is not None:
-            with contextlib.suppress(Exception):
-                self._sim_bus.shutdown()
+        if link is not None:
+            link.close()
         self._stop_sim_process()
         log.info("daemon stopped")
 

@@ -15,9 +15,9 @@ import logging
 import math
 import queue
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from sea_daemon.canbus import CanBus
 from sea_daemon.config import Config
@@ -36,6 +36,7 @@ from sea_daemon.control.law import (
 )
 from sea_daemon.control.model import SeaModel
 from sea_daemon.control.pd import PdParams
+from sea_daemon.control.reference import Player, ReferencePlan
 from sea_daemon.control.safety import (
     SafetyInputs,
     SafetyLimits,
@@ -47,10 +48,10 @@ from sea_daemon.control.safety import (
 )
 from sea_daemon.devices.actuator import Actuator, Lifecycle
 from sea_daemon.errors import BusError
-from sea_daemon.profiles import ProfileMetrics
 from sea_daemon.protocol.codec import Codec
 from sea_daemon.protocol.messages import DriveState, EstopReason
 from sea_daemon.runtime.loop import LoopStats
+from sea_daemon.service.shm import ShmRing
 from sea_daemon.service.telemetry import TelemetryRing
 
 log = logging.getLogger(__name__)
@@ -154,17 +155,45 @@ class Request:
     error: BaseException | None = None
 
 
+class Samples(NamedTuple):
+    """A reference given sample by sample (lockstep tools with a home-made signal); the
+    daemon's profiles come as a `ReferencePlan` and are never materialised."""
+
+    values: Sequence[float]
+
+    @property
+    def total(self) -> int:
+        """Number of samples."""
+        return len(self.values)
+
+
+def _player(plan: ReferencePlan | Samples) -> Callable[[int], float]:
+    if isinstance(plan, Samples):
+        return plan.values.__getitem__
+    return Player(plan).value
+
+
 class Engine:
     """One actuator's read -> update -> write cycle, with its law, supervisor and telemetry."""
 
-    def __init__(self, cfg: Config, codec: Codec, bus: CanBus, rate_hz: float | None = None) -> None:
+    def __init__(
+        self,
+        cfg: Config,
+        codec: Codec,
+        bus: CanBus,
+        rate_hz: float | None = None,
+        coeffs: LawCoeffs | None = None,
+        telemetry: TelemetryRing | ShmRing | None = None,
+    ) -> None:
+        """`coeffs` designed elsewhere (the service process, with scipy) or here from `cfg`;
+        `telemetry` a shared-memory ring the service reads, or an in-process one."""
         self.cfg = cfg
         self.codec = codec
         self.bus = bus
         self.rate_hz = rate_hz or cfg.loop.rate_hz
         self.period = 1.0 / self.rate_hz
         self.actuator = Actuator(cfg, codec)
-        self.coeffs: LawCoeffs = make_law(law_params(cfg, self.rate_hz))
+        self.coeffs: LawCoeffs = coeffs or make_law(law_params(cfg, self.rate_hz))
         self.law_state: LawState | None = None
         self.limits = safety_limits(cfg, self.rate_hz)
         self.safety: SafetyState = safety_init(3)
@@ -172,7 +201,7 @@ class Engine:
         self.trip_time = 0.0
         self.trip_detail = ""
         self.damping = False  # braking in the damping safe state after a trip
-        self.telemetry = TelemetryRing(cfg.loop.telemetry_ring)
+        self.telemetry = telemetry if telemetry is not None else TelemetryRing(cfg.loop.telemetry_ring)
         self.requests: queue.SimpleQueue[Request] = queue.SimpleQueue()
         self.cycle_count = 0
         self.now = 0.0
@@ -181,15 +210,15 @@ class Engine:
         self.manual_torque = 0.0
         self.manual_until = -math.inf
         self.profile_name = ""
-        self.profile_ref: list[float] = []
+        self.profile_ref: Callable[[int], float] | None = None  # sample k of the running profile
+        self.profile_length = 0
         self.profile_start = -1
         self.profiles_done = 0
         self.profile_done_event = threading.Event()
-        # a profile's deliberate measurement errors [rad] and the loop's own metrics of the run
-        self.profile_inject_s: list[float] = []
-        self.profile_inject_m: list[float] = []
-        self.profile_metrics: ProfileMetrics | None = None
-        self.last_profile: dict[str, Any] | None = None
+        # a profile's deliberate measurement errors [rad, output side]
+        self.profile_inject_s: Callable[[int], float] | None = None
+        self.profile_inject_m: Callable[[int], float] | None = None
+        self.last_profile: dict[str, Any] | None = None  # name, how it ended, cycles played
         # loop health, filled in by the loop or lockstep runner
         self.lateness = 0.0
         self.work = 0.0
@@ -202,6 +231,7 @@ class Engine:
         self._tau_cmd_prev = 0.0
         self.bus_off = False
         self.events: list[tuple[float, str]] = []
+        self.event_count = 0  # events ever logged (the list keeps the recent ones)
         self.loop_stats: LoopStats | None = None
         self.on_frames: Callable[[list[Any], list[tuple[int, bytes]], float], None] | None = None
         self._read_ahead: list[Any] = []  # frames read before this cycle's deadline
@@ -253,20 +283,13 @@ class Engine:
         # the law may see a profile's injected measurement error; safety and telemetry keep the raw
         theta_m_law, theta_s_law = theta_m, theta_s
         if profile_cycle >= 0:
-            if self.profile_inject_s:
-                theta_s_law += self.profile_inject_s[profile_cycle]
-            if self.profile_inject_m:
-                theta_m_law += self.profile_inject_m[profile_cycle]
+            if self.profile_inject_s is not None:
+                theta_s_law += self.profile_inject_s(profile_cycle)
+            if self.profile_inject_m is not None:
+                theta_m_law += self.profile_inject_m(profile_cycle)
         state, out = law_step(
             self.coeffs, self.law_state, LawInputs(now, theta_m_law, theta_s_law, tau_sensor, tau_ref)
         )
-        if profile_cycle >= 0 and self.profile_metrics is not None:
-            self.profile_metrics.update(
-                profile_cycle,
-                tau_ref,
-                tau_sensor,
-                (out.tau_hat, out.tau_dfm, out.tau_mdob, out.tau_tfob, out.tau_kalman),
-            )
         tau_cmd = out.tau_m if active else 0.0
         if not active:
             state = state._replace(tau_m=0.0)
@@ -386,12 +409,11 @@ class Engine:
 
     def _reference(self, now: float) -> tuple[float, int]:
         """The torque reference [N m] of this cycle and the profile cycle index (-1: none)."""
-        if self.profile_start >= 0:
+        if self.profile_start >= 0 and self.profile_ref is not None:
             k = self.cycle_count - self.profile_start
-            ref = self.profile_ref
-            if 0 <= k < len(ref):
-                return ref[k], k
-            if k >= len(ref):  # k < 0: the cycle that started it; the profile begins next cycle
+            if 0 <= k < self.profile_length:
+                return self.profile_ref(k), k
+            if k >= self.profile_length:  # k < 0: the cycle that started it; it begins next cycle
                 self._end_profile(now, "finished")
         if now < self.manual_until:
             return self.manual_torque, -1
@@ -430,9 +452,10 @@ class Engine:
                 self.bus_off = False
                 self._event(now, "CAN controller restarted after bus-off")
 
-    def _event(self, now: float, text: str) -> None:
-        log.info("%s", text)
+    def _event(self, now: float, text: str, level: int = logging.INFO) -> None:
+        log.log(level, "%s", text)
         self.events.append((now, text))
+        self.event_count += 1
         if len(self.events) > 200:
             del self.events[:100]
 
@@ -449,7 +472,7 @@ class Engine:
             self._drop_commands(now)
             self.damping = True
             log.error("safe state (damping, gain %g N m s/rad): %s", self.cfg.drive.damping_gain, why)
-            self.events.append((now, why + " (damping)"))
+            self._event(now, why + " (damping)", logging.DEBUG)
             return
         self._enter_safe_state(now, why)
 
@@ -472,17 +495,16 @@ class Engine:
         if self.actuator.state in (Lifecycle.ACTIVE, Lifecycle.ACTIVATING):
             self.actuator.deactivate(why)
             log.error("safe state: %s", why)
-            self.events.append((now, why))
+            self._event(now, why, logging.DEBUG)
 
     def _end_profile(self, now: float, how: str) -> None:
         self._event(now, f"profile {self.profile_name} {how}")
-        if self.profile_metrics is not None:
-            self.last_profile = self.profile_metrics.result(how, self.rate_hz)
-            self.profile_metrics = None
+        played = max(0, min(self.profile_length, self.cycle_count - self.profile_start))
+        self.last_profile = {"name": self.profile_name, "how": how, "cycles": played}
         self.profile_start = -1
-        self.profile_ref = []
-        self.profile_inject_s = []
-        self.profile_inject_m = []
+        self.profile_ref = None
+        self.profile_inject_s = None
+        self.profile_inject_m = None
         self.profiles_done += 1
         self.profile_done_event.set()
 
@@ -494,6 +516,7 @@ class Engine:
             raise ValueError(f"trip {self.safety.latched.name} is latched: clear it first")
         if self.actuator.state is Lifecycle.ERROR:
             raise ValueError(f"actuator in error: {self.actuator.error}")
+        self._drop_commands(now)  # enable always starts from a zero reference
         why = self.actuator.activate(now)
         if why:
             raise ValueError(why)
@@ -564,6 +587,7 @@ class Engine:
         """Build an action: hold `value` [N m] for `hold` [s], then zero."""
 
         def action(now: float) -> str:
+            self._require_active()
             if self.profile_start >= 0:
                 raise ValueError(f"profile {self.profile_name} is running: stop it first")
             self.manual_torque = value
@@ -575,26 +599,49 @@ class Engine:
     def do_run_profile(
         self,
         name: str,
-        reference: list[float],
-        inject: dict[str, list[float]] | None = None,
-        metrics: ProfileMetrics | None = None,
+        plan: ReferencePlan | Samples,
+        inject: dict[str, ReferencePlan | Samples] | None = None,
     ) -> Callable[[float], str]:
-        """Build an action that starts a compiled profile at the next cycle (with its
-        measurement injections, each as long as `reference`, and the metrics to keep)."""
+        """Build an action that starts a planned profile at the next cycle (with its
+        measurement injections, planned on the same per-repetition length)."""
 
         def action(now: float) -> str:
-            if self.actuator.state is not Lifecycle.ACTIVE:
-                raise ValueError(f"actuator is {self.actuator.state.value}: enable it first")
+            self._require_active()
+            if self.profile_start >= 0:
+                raise ValueError(f"profile {self.profile_name} is running: stop it first")
+            inject_plans = inject or {}
             self.profile_name = name
-            self.profile_ref = reference
-            self.profile_inject_s = (inject or {}).get("theta_s", [])
-            self.profile_inject_m = (inject or {}).get("theta_m", [])
-            self.profile_metrics = metrics
+            self.profile_ref = _player(plan)
+            self.profile_length = plan.total
+            s, m = inject_plans.get("theta_s"), inject_plans.get("theta_m")
+            self.profile_inject_s = _player(s) if s is not None else None
+            self.profile_inject_m = _player(m) if m is not None else None
             self.profile_start = self.cycle_count + 1
             self.profile_done_event.clear()
             self.manual_until = -math.inf
-            self._event(now, f"profile {name} started ({len(reference)} cycles)")
+            self.manual_torque = 0.0
+            self._event(now, f"profile {name} started ({plan.total} cycles)")
             return "started"
+
+        return action
+
+    def _require_active(self) -> None:
+        """Refuse a torque command unless the actuator is active with no trip latched: a
+        command accepted while tripped or disabled would otherwise apply on the next enable."""
+        latched = self.safety.latched
+        if latched is not None:
+            detail = f" ({self.trip_detail})" if self.trip_detail else ""
+            raise ValueError(f"trip {latched.name} is latched{detail}: clear it and enable first")
+        if self.actuator.state is not Lifecycle.ACTIVE:
+            raise ValueError(f"actuator is {self.actuator.state.value}: enable it first")
+
+    def do_set_coeffs(self, coeffs: LawCoeffs) -> Callable[[float], str]:
+        """Build an action that swaps in law coefficients designed elsewhere (the service
+        process runs `make_law`, scipy and all; the loop only takes the plain numbers)."""
+
+        def action(now: float) -> str:
+            self.coeffs = coeffs
+            return "ok"
 
         return action
 

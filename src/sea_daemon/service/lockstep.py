@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import gc
 import itertools
+import math
 import os
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,11 +26,16 @@ from sea_daemon.errors import DeviceError
 from sea_daemon.profiles import Profile
 from sea_daemon.protocol.codec import Codec, load_codec
 from sea_daemon.runtime.clock import SimClock
+from sea_daemon.runtime.loop import LoopStats
 from sea_daemon.service.engine import Engine
 from sea_daemon.service.telemetry import FIELDS, Cursor
 from sea_daemon.sim.bench import SimulatedSea
 from sea_daemon.sim.faults import FaultPlan
 from sea_daemon.sim.loopback import LoopbackBus
+
+if TYPE_CHECKING:
+    from sea_daemon.service.link import LoopLink
+    from sea_daemon.service.loop_process import LoopHost
 
 _channels = itertools.count()
 
@@ -65,6 +71,35 @@ class Lockstep:
         self.engine = Engine(cfg, self.codec, self.host_bus, rate_hz)
         self.sim = SimulatedSea(cfg, self.sim_bus, self.codec, faults)
         self.period = self.engine.period
+        self.host: LoopHost | None = None  # the loop side of a service link, once attached
+        self._cycle = self.engine.cycle
+
+    def attach_service(self, service_timeout: float = math.inf) -> LoopLink:
+        """A service link to this engine, as the daemon's service process has: its commands are
+        served in the next tick, its telemetry is a shared ring. Call it before ticking.
+        `service_timeout` [s, simulated]: silence after which the loop acts on service loss."""
+        import mmap
+        import socket
+
+        from sea_daemon.control.law import make_law
+        from sea_daemon.service.engine import law_params
+        from sea_daemon.service.link import LoopLink
+        from sea_daemon.service.loop_process import LoopHost
+        from sea_daemon.service.shm import layout
+
+        cfg, engine = self.cfg, self.engine
+        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        shared = mmap.mmap(-1, layout(cfg.loop.telemetry_ring)[0])
+        link = LoopLink(ours, shared, cfg, make_law(law_params(cfg, engine.rate_hz)))
+        link.info = {"pid": os.getpid(), "rate_hz": engine.rate_hz, "protocol_version": self.codec.protocol_version,
+                     "interface": "loopback", "channel": self.channel, "bus_end": 0}
+        engine.telemetry = link.telemetry
+        stats = engine.loop_stats or LoopStats()
+        engine.loop_stats = stats
+        self.host = LoopHost(engine, theirs, stats, service_timeout=service_timeout, can_ring=link.can_ring)
+        link.local = self.host
+        self._cycle = self.host.cycle
+        return link
 
     def close(self) -> None:
         """Shut both buses."""
@@ -85,14 +120,14 @@ class Lockstep:
     def tick(self, n: int = 1) -> None:
         """Run `n` control periods, with the garbage collector paused as in the daemon's loop
         (its full collections of the telemetry ring's tuples cost about 6 % of a long run)."""
-        engine, sim, clock, period = self.engine, self.sim, self.clock, self.period
+        cycle, sim, clock, period = self._cycle, self.sim, self.clock, self.period
         gc_was = gc.isenabled()
         if n > 1:
             gc.disable()
         try:
             for _ in range(n):
                 now = clock.now()
-                engine.cycle(now, period)
+                cycle(now, period)
                 sim.step(now)
                 clock.advance(period)
         finally:
@@ -139,14 +174,14 @@ class Lockstep:
     def run_profile(self, profile: Profile, settle: float = 0.0) -> dict[str, np.ndarray[Any, Any]]:
         """Run a profile to its end (plus `settle` seconds); returns its telemetry as columns."""
         cursor = self.engine.telemetry.cursor(from_now=True)
-        reference = profile.compile(self.engine.rate_hz)
-        inject = profile.compile_inject(self.engine.rate_hz) if profile.inject else None
-        self.engine.do_run_profile(profile.name, reference, inject)(self.now)
+        plan = profile.plan(self.engine.rate_hz)
+        inject: dict[str, Any] = dict(profile.inject_plans(self.engine.rate_hz))
+        self.engine.do_run_profile(profile.name, plan, inject)(self.now)
         rows: list[tuple[Any, ...]] = []
         chunk = max(1, self.engine.telemetry.size // 2)
         end = self.now + profile.duration + 1.0
         while self.engine.profile_start >= 0 and self.now < end:
-            self.tick(min(chunk, len(reference) + 2))
+            self.tick(min(chunk, plan.total + 2))
             rows.extend(cursor.read())
         self.run_for(settle)
         rows.extend(cursor.read())

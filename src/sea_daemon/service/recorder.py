@@ -44,6 +44,7 @@ import can
 import sea_daemon
 from sea_daemon.config import Config, to_mapping
 from sea_daemon.errors import ApiError
+from sea_daemon.service.shm import ShmCanRing, ShmCursor, ShmRing
 from sea_daemon.service.telemetry import FIELDS, Cursor, TelemetryRing
 
 log = logging.getLogger(__name__)
@@ -112,7 +113,9 @@ def _plain_frames(entries: list[Any]) -> list[Any]:
     for now, is_rx, frames in entries:
         if is_rx:
             frames = [
-                (
+                m
+                if isinstance(m, tuple)  # the shared-memory ring's frames are plain already
+                else (
                     m.arbitration_id,
                     bytes(m.data),
                     m.is_extended_id,
@@ -203,8 +206,8 @@ class Recorder:
     def __init__(
         self,
         directory: Path,
-        telemetry: TelemetryRing,
-        can_ring: CanRing | None,
+        telemetry: TelemetryRing | ShmRing,
+        can_ring: CanRing | ShmCanRing | None,
         cfg: Config,
         extra_meta: dict[str, Any] | None = None,
         can_format: str = "log",
@@ -214,7 +217,7 @@ class Recorder:
         writer: str = "thread",
     ) -> None:
         self.directory = directory
-        self.cursor: Cursor = telemetry.cursor(from_now=True)
+        self.cursor: Cursor | ShmCursor = telemetry.cursor(from_now=True)
         self.can_cursor = can_ring.ring.cursor(from_now=True) if can_ring else None
         self.cfg = cfg
         self.extra_meta = extra_meta or {}

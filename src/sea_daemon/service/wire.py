@@ -177,6 +177,16 @@ def encode_telemetry(records: list[Any], dropped: int) -> bytes:
     return (json.dumps(body, default=_json_default) + "\n").encode()
 
 
+def encode_records(records: list[Any]) -> bytes:
+    """Telemetry records as JSON, encoded once and shared by every subscriber of the same kind."""
+    return json.dumps(records, default=_json_default).encode()
+
+
+def telemetry_line(records_json: bytes, dropped: int) -> bytes:
+    """A telemetry push line around records already encoded (same as `encode_telemetry`)."""
+    return b'{"v": %d, "telemetry": %s, "dropped": %d}\n' % (VERSION, records_json, dropped)
+
+
 def _json_default(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
