@@ -43,15 +43,20 @@ def record_profile(spec: dict[str, Any], out: Path, estimator: str, **overrides:
             out / f"{profile.name}-{estimator}", ls.engine.telemetry, ring, cfg, meta, channel="sim"
         )
         rec.start(threads=False)
+        # the metrics as the service process keeps them: from every telemetry record of the run
         metrics = ProfileMetrics(profile.name, profile.spans(rate))
-        ls.engine.do_run_profile(profile.name, profile.compile(rate), profile.compile_inject(rate), metrics)(
-            ls.now
-        )
-        while ls.engine.profile_metrics is not None:
+        follow = ls.engine.telemetry.cursor(from_now=True)
+        ls.engine.do_run_profile(profile.name, profile.plan(rate), dict(profile.inject_plans(rate)))(ls.now)
+        while ls.engine.profile_start >= 0:
             ls.tick(2000)
             rec.flush()
+            for r in follow.read():
+                metrics.update_record(r)
         ls.tick(5)
-        summary = rec.stop({"loop_metrics": ls.engine.last_profile})
+        for r in follow.read():
+            metrics.update_record(r)
+        assert follow.lost == 0
+        summary = rec.stop({"loop_metrics": metrics.result("finished", rate)})
         assert summary["lost"] == 0 and not summary["error"]
         return rec.directory
 

@@ -596,7 +596,13 @@ def signal_worker(sig: str) -> dict[str, Any]:
             pass
         t_signal = time.time()
         t_signal_mono = time.monotonic()
-        daemon.send_signal(signal.SIGTERM if sig == "TERM" else signal.SIGKILL)
+        if sig == "TERM":
+            daemon.send_signal(signal.SIGTERM)
+        else:  # the whole daemon: its loop process first (alone it would disable the drive itself)
+            loop_pid = st.get("processes", {}).get("loop", {}).get("pid")
+            if loop_pid and loop_pid != daemon.pid:
+                os.kill(loop_pid, signal.SIGKILL)
+            daemon.send_signal(signal.SIGKILL)
         frames: list[tuple[float, Any]] = []
         end = time.monotonic() + 10.0
         while time.monotonic() < end:  # until the daemon is gone, plus a drive watchdog and more

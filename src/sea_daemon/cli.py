@@ -137,6 +137,15 @@ def cmd_status(args: argparse.Namespace) -> int:
             f"loop {st['rate_hz']:.0f} Hz: lateness p50 {lat['p50']:.0f} us p99 {lat['p99']:.0f} us, "
             f"overruns {loop['overruns']}, miss rate {loop['miss_rate']:.4%}"
         )
+    procs = st.get("processes") or {}
+    if procs:
+        parts = []
+        for name, proc in procs.items():
+            alive = "alive" if proc.get("alive") else "gone"
+            parts.append(f"{name} {proc.get('pid')} ({alive}, {(proc.get('rss_mib') or 0):.0f} MiB)")
+        line = "processes: " + ", ".join(parts) + f"; ring drops {(st.get('ring') or {}).get('dropped', 0)}"
+        lost = (st.get("service") or {}).get("lost")
+        console.print(line + (f"; [bold red]service lost[/]: {lost}" if lost else ""))
     return 0
 
 

@@ -26,7 +26,7 @@ from typing import Any
 
 from sea_daemon.errors import ApiError, SeaError
 from sea_daemon.service import wire
-from sea_daemon.service.sockpath import default_socket_path, send_estop_datagram
+from sea_daemon.service.sockpath import default_socket_path
 
 #: Telemetry batches kept while the caller waits for a reply; older ones are dropped.
 PENDING_TELEMETRY_MAX = 256

@@ -46,6 +46,7 @@ from sea_daemon.control.reference import (
     sine_segment,
 )
 from sea_daemon.errors import ConfigError
+from sea_daemon.service.telemetry import FIELD_INDEX
 
 MAX_DURATION_S = 3600.0
 #: Most segment instances (segments x repeat) a profile may have.
@@ -93,6 +94,8 @@ INJECT_CHANNELS = ("theta_s", "theta_m")
 STEADY_FRACTION = 0.2
 #: Estimates compared against the torque sensor, in telemetry order.
 ESTIMATES = ("tau_hat", "tau_dfm", "tau_mdob", "tau_tfob", "tau_kalman")
+_PROFILE_CYCLE, _TAU_REF, _TAU_SENSOR = (FIELD_INDEX[n] for n in ("profile_cycle", "tau_ref", "tau_sensor"))
+_ESTIMATE_AT = tuple(FIELD_INDEX[n] for n in ESTIMATES)
 
 
 @dataclass(frozen=True, slots=True)
@@ -255,6 +258,13 @@ class ProfileMetrics:
             if k >= spans[j].steady_start:
                 self.seg_ss_n[j] += 1
                 self.seg_ss_sum[j] += e
+
+    def update_record(self, record: tuple[Any, ...]) -> None:
+        """Account for one telemetry record (service.telemetry.FIELDS order), if it is a profile
+        cycle: how the service process follows a profile the loop plays."""
+        k = record[_PROFILE_CYCLE]
+        if k >= 0:
+            self.update(k, record[_TAU_REF], record[_TAU_SENSOR], tuple(record[i] for i in _ESTIMATE_AT))
 
     def result(self, how: str = "finished", rate_hz: float | None = None) -> dict[str, Any]:
         """The metrics as plain JSON-able numbers [N m]; None where there was no sample."""

@@ -60,5 +60,5 @@ def test_daemon_rig_refuses_while_a_daemon_serves_the_socket(tmp_path: Path) -> 
         server.listen(1)
         with pytest.raises(CalibrationAbort, match="a daemon is running"):
             rig.start()
-    assert rig.daemon.bus is None  # refused before opening the bus: no second host on it
+    assert rig.daemon.link is None  # refused before the loop opened the bus: no second host on it
     rig.close()

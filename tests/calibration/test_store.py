@@ -168,7 +168,7 @@ def test_daemon_refuses_a_foreign_calibration_before_touching_the_bus(tmp_path: 
     )
     with pytest.raises(CalibrationError, match="foreign"):
         daemon.start()
-    assert daemon.bus is None and daemon.engine is None
+    assert daemon.link is None and daemon.engine is None
     daemon.stop()
 
 
@@ -179,11 +179,11 @@ def test_daemon_runs_on_the_calibration_and_reports_its_id(tmp_path: Path) -> No
     daemon = Daemon(cfg, "virtual", f"sea-cal-apply-{os.getpid()}", sim=True, socket_path=str(tmp_path / "s"))
     try:
         daemon.start()
-        assert daemon.engine is not None
+        assert daemon.link is not None
         assert daemon.calibration_id == cal.id
-        model = daemon.engine.coeffs.params.model
-        assert model.K_s == 4951.0 and model.J_m_motor == 6.26e-5
-        assert daemon.engine.coeffs.params.dfm is not None
-        assert daemon.engine.coeffs.params.dfm.offset == -0.03
+        params = daemon.link.coeffs.params  # designed in the service process, handed to the loop
+        assert params.model.K_s == 4951.0 and params.model.J_m_motor == 6.26e-5
+        assert params.dfm is not None
+        assert params.dfm.offset == -0.03
     finally:
         daemon.stop()

@@ -32,7 +32,7 @@ def test_noise_from_quantization() -> None:
 
 def test_estimator_error_dynamics_stable() -> None:
     C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 1.0]])
-    err = (np.eye(4) - KC.K @ C) @ KC.A
+    err = (np.eye(4) - np.asarray(KC.K) @ C) @ np.asarray(KC.A)
     assert np.max(np.abs(np.linalg.eigvals(err))) < 1.0
 
 
@@ -42,8 +42,8 @@ def test_step_equals_matrix_form() -> None:
     u, th, d = rng.normal(size=3)
     s = kalman_step(KC, KalmanState(*map(float, x)), float(u), float(th), float(d))
     C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 1.0]])
-    xp = KC.A @ x + KC.Bu * u
-    xn = xp + KC.K @ (np.array([th, d]) - C @ xp)
+    xp = np.asarray(KC.A) @ x + np.asarray(KC.Bu) * u
+    xn = xp + np.asarray(KC.K) @ (np.array([th, d]) - C @ xp)
     np.testing.assert_allclose(np.array(s), xn, rtol=1e-12, atol=1e-12)
 
 

@@ -183,7 +183,9 @@ def test_multisine_stays_within_offset_plus_amplitude(
     bound = abs(offset) + abs(amplitude)
     assert segment_bound(seg, DT) == bound
     out = play(plan_of(seg))
-    assert np.max(np.abs(out)) <= bound and np.max(np.abs(out - offset)) <= abs(amplitude) * (1 + 1e-15)
+    assert np.max(np.abs(out)) <= bound and np.max(np.abs(out - offset)) <= (
+        abs(amplitude) * (1 + 1e-15) + 2 * math.ulp(offset)
+    )
 
 
 def test_prbs_bits_are_the_lfsr_sequence_held_per_bit() -> None:

@@ -56,7 +56,8 @@ def bench(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Client, ca
     )
     channel = f"sea-bus-events-{os.getpid()}"
     sock = tmp_path_factory.mktemp("bus-events") / "api.sock"
-    daemon = Daemon(cfg, "virtual", channel, sim=True, socket_path=str(sock))
+    # a loop thread: python-can's virtual bus (the peer below) reaches only its own process
+    daemon = Daemon(cfg, "virtual", channel, sim=True, socket_path=str(sock), loop_process=False)
     peer = can.Bus(interface="virtual", channel=channel, ignore_config=True)
     daemon.start()
     try:

@@ -3,9 +3,7 @@ request, is given back at stop (idle CPUs must not keep polling after the daemon
 
 from __future__ import annotations
 
-import logging
 import os
-import time
 from pathlib import Path
 
 import pytest
@@ -18,24 +16,19 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.skipif(not os.access(CPU_DMA_LATENCY, os.W_OK), reason=f"{CPU_DMA_LATENCY} not writable")
-def test_daemon_holds_the_cpu_latency_request_while_running(
-    tmp_path: Path, caplog: pytest.LogCaptureFixture
-) -> None:
+def test_daemon_holds_the_cpu_latency_request_while_running(tmp_path: Path) -> None:
     before = effective_cpu_latency_us()
     overrides = {**SHARED_MACHINE_OVERRIDES, "loop.realtime.cpu_dma_latency_us": 0}
     cfg = load_config(ROOT / "config" / "cpea.yaml", overrides)
-    daemon = Daemon(cfg, "loopback", f"sea-rt-{os.getpid()}", sim=True, socket_path=str(tmp_path / "s"))
-    caplog.set_level(logging.INFO, logger="sea_daemon.runtime.rt")
+    daemon = Daemon(
+        cfg, "loopback", f"sea-rt-{os.getpid()}", sim=True, socket_path=str(tmp_path / "s"), loop_process=True
+    )
     daemon.start()
     try:
-        deadline = time.monotonic() + 5.0
-        while daemon.rt_report is None and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert daemon.rt_report is not None
-        assert daemon.rt_report.steps["cpu_dma_latency"] == "ok"
-        assert effective_cpu_latency_us() == 0
-        assert "cpu_dma_latency=ok" in caplog.text  # said at start, with the other steps
+        assert daemon.link is not None
+        steps = daemon.link.info["realtime"]  # the loop process reports its set-up when ready
+        assert steps["cpu_dma_latency"] == "ok"
+        assert effective_cpu_latency_us() == 0  # held by the loop process
     finally:
         daemon.stop()
-    assert daemon.rt_report.latency_fd is None
-    assert effective_cpu_latency_us() == before
+    assert effective_cpu_latency_us() == before  # given back when the loop process ended

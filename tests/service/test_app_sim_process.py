@@ -144,12 +144,21 @@ def test_child_dies_with_a_sigkilled_daemon(tmp_path: Path) -> None:
     )
     try:
         wait(lambda: sock.exists(), timeout=60.0)
-        children = wait(lambda: Path(f"/proc/{daemon.pid}/task/{daemon.pid}/children").read_text().split())
-        sim_pid = int(children[0])
-        assert "sim" in Path(f"/proc/{sim_pid}/cmdline").read_text()
+
+        def child(name: str) -> int:
+            kids = Path(f"/proc/{daemon.pid}/task/{daemon.pid}/children").read_text().split()
+            for pid in kids:
+                argv = Path(f"/proc/{pid}/cmdline").read_text().split("\0")
+                if name in argv:
+                    return int(pid)
+            return 0
+
+        sim_pid = wait(lambda: child("sim"))
+        loop_pid = wait(lambda: child("sea_daemon.service.loop_process"))
         daemon.send_signal(signal.SIGKILL)
         daemon.wait(timeout=10.0)
         wait(lambda: not alive(sim_pid), timeout=10.0)
+        wait(lambda: not alive(loop_pid), timeout=10.0)  # it saw the service go and stopped
     finally:
         if daemon.poll() is None:
             daemon.kill()

@@ -63,7 +63,7 @@ def test_silence_disables_after_the_timeout() -> None:
 
 
 def test_finish_lets_the_profile_end_then_disables() -> None:
-    ls, link = _up(rule="finish", timeout=0.5)
+    ls, _ = _up(rule="finish", timeout=0.5)
     with ls:
         ls.engine.do_run_profile("step", TWO_SECONDS.plan(ls.engine.rate_hz))(ls.now)
         ls.run_for(1.0)  # lost at 0.5 s
@@ -86,7 +86,7 @@ def test_a_dead_service_disables_and_stops_the_loop() -> None:
 
 
 def test_answers_never_block_the_loop() -> None:
-    ls, link = _up(timeout=100.0)
+    ls, _ = _up(timeout=100.0)
     with ls:
         assert ls.host is not None
         ls.host.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)

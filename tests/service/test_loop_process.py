@@ -76,6 +76,17 @@ def client(daemon: Daemon) -> Iterator[Client]:
         yield c
 
 
+def estop_reaches_the_drive(c: Client) -> float:
+    """E-stop through the API: answered, latched, and the simulated drive (across the bus) in
+    FAULT with its ESTOP code 7. Returns the answer's round trip [s]."""
+    t0 = time.monotonic()
+    assert c.estop() == "estop"
+    answered = time.monotonic() - t0
+    st = wait(lambda: (s := c.status())["drive_fault"] == 7 and s, 3.0)
+    assert st["trip"] == "ESTOP" and st["lifecycle"] != "active"
+    return answered
+
+
 def _loop_cycle(c: Client) -> int:
     return int(c.status()["cycle"])
 
@@ -109,8 +120,9 @@ def test_case1_a_profile_bomb_is_refused_at_once(daemon: Daemon, client: Client)
     assert client.ping() < 1.0
     st = client.status()
     assert st["trip"] is None and st["lifecycle"] == "active"
-    assert st["cycle"] > before  # the loop went on meanwhile
+    assert wait(lambda: _loop_cycle(client) > before, 2.0)  # the loop went on meanwhile
     assert st["processes"]["loop"]["rss_mib"] < 100.0
+    estop_reaches_the_drive(client)
 
 
 def test_case2_a_3600s_profile_plays_without_being_materialised(daemon: Daemon, client: Client) -> None:
@@ -128,8 +140,9 @@ def test_case2_a_3600s_profile_plays_without_being_materialised(daemon: Daemon, 
     rss1 = st["processes"]["loop"]["rss_mib"]
     print(f"loop RSS {rss0:.1f} -> {rss1:.1f} MiB")
     assert rss1 - rss0 < 5.0  # 1.8 M samples would have been ~60 MiB as a list
-    assert client.call("stop_profile") == "stopped"
     assert client.ping() < 1.0
+    estop_reaches_the_drive(client)  # while it plays; the e-stop ends it
+    assert client.status()["profile"] is None
 
 
 def test_case3_estop_gets_in_when_every_slot_is_taken(daemon: Daemon, client: Client) -> None:
@@ -146,10 +159,8 @@ def test_case3_estop_gets_in_when_every_slot_is_taken(daemon: Daemon, client: Cl
             assert late.ping() < 1.0  # admitted as a limited connection
             with pytest.raises(ApiError, match="may only"):
                 late.set_torque(1.0, 1.0)
-            t0 = time.monotonic()
-            assert late.estop() == "estop"
-            print(f"e-stop over a limited slot answered in {(time.monotonic() - t0) * 1e3:.1f} ms")
-            assert late.status()["trip"] == "ESTOP"
+            answered = estop_reaches_the_drive(late)
+            print(f"e-stop over a limited slot answered in {answered * 1e3:.1f} ms")
     finally:
         for s in hogs:
             s.close()
@@ -160,9 +171,10 @@ def test_case3_estop_datagram_needs_no_client_slot(daemon: Daemon, client: Clien
     assert daemon.api is not None
     t0 = time.monotonic()
     assert send_estop_datagram(daemon.api.path)
-    st = wait(lambda: (s := client.status())["trip"] == "ESTOP" and s, 2.0)
-    print(f"e-stop datagram latched within {(time.monotonic() - t0) * 1e3:.1f} ms (status poll included)")
-    assert st["lifecycle"] != "active"
+    st = wait(lambda: (s := client.status())["drive_fault"] == 7 and s, 3.0)
+    took_ms = (time.monotonic() - t0) * 1e3
+    print(f"e-stop datagram at the drive within {took_ms:.1f} ms (status polls included)")
+    assert st["trip"] == "ESTOP" and st["lifecycle"] != "active"
     assert st["service"]["estops_received"] >= 1
 
 
@@ -178,12 +190,13 @@ def test_case4_subscribers_that_never_read_cost_the_loop_nothing(daemon: Daemon,
         time.sleep(5.0)
         st = client.status()
         assert client.ping() < 1.0
+        assert st["trip"] is None and st["lifecycle"] == "active"
+        estop_reaches_the_drive(client)
     finally:
         for s in subs:
             s.close()
     dropped = [sub["dropped"] for sub in st["api"]["subscribers"]]
     print(f"5 s, 8 stalled subscribers: dropped {dropped}, loop missed {st['loop']['missed'] - missed0}")
-    assert st["trip"] is None and st["lifecycle"] == "active"
     assert len(dropped) >= 8 and all(d > 0 for d in dropped)
 
 
@@ -270,7 +283,17 @@ def _cli_daemon(tmp_path: Path, overrides: dict[str, Any]) -> tuple[subprocess.P
     cfg_path = tmp_path / "soft.yaml"
     cfg_path.write_text(overrides_yaml({**SHARED_MACHINE_OVERRIDES, **overrides}))
     proc = subprocess.Popen(
-        [sys.executable, "-m", "sea_daemon.cli", "daemon", "--sim", "--socket", str(sock), "--config", str(cfg_path)],
+        [
+            sys.executable,
+            "-m",
+            "sea_daemon.cli",
+            "daemon",
+            "--sim",
+            "--socket",
+            str(sock),
+            "--config",
+            str(cfg_path),
+        ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,

@@ -9,7 +9,9 @@ performance (that is the benchmarks' job, natively).
 
 from __future__ import annotations
 
+import os
 import re
+import signal
 import time
 from functools import partial
 from pathlib import Path
@@ -180,6 +182,9 @@ def test_sigkill_daemon_drive_zeroes_torque_within_watchdog(bench: Bench, tmp_pa
                 if st["trip"] is not None or st["lifecycle"] != "active":
                     print(f"attempt {attempts}: lost before the kill: {st['trip']} {st['events'][-3:]}")
                     continue
+                # the whole daemon: its loop process first (the service's death alone would
+                # make the loop disable the drive itself, tests/service/test_loop_process.py)
+                os.kill(st["processes"]["loop"]["pid"], signal.SIGKILL)
                 d.proc.popen.kill()
                 d.proc.popen.wait(10)
                 t_dead = time.time()

@@ -110,7 +110,8 @@ def _activate(daemon: Daemon) -> None:
                 time.sleep(0.05)
         if c.status()["lifecycle"] != "active":
             c.enable(wait=3.0)
-        c.set_torque(1.0, daemon.cfg.limits.command_hold_max)
+        if not c.status()["profile"]:  # (a running profile is the load of its row)
+            c.set_torque(1.0, daemon.cfg.limits.command_hold_max)
 
 
 def _loads(daemon: Daemon, name: str, seconds: float) -> list[subprocess.Popen[bytes]]:
@@ -152,16 +153,25 @@ def _row(daemon: Daemon, name: str, window: float, trials: int) -> dict[str, Any
     records = cursor.read()
     after = link.fresh_snapshot()
     trips = [e for e in after.get("events", []) if "trip" in e and e not in before.get("events", [])]
-    latencies = [_estop_latency(daemon) for _ in range(trials)]
-    rss = {}
     with _client(daemon) as c:
-        if name == "3600 s profile":
+        procs_now = c.status()["processes"]  # under the load (a limited slot may ask this)
+    if name == "idle connections":
+        # every slot of this user is taken: the e-stop gets in, but nothing may re-enable
+        # between trials; so each trial takes the slots anew once the actuator is active
+        _stop(procs)
+        latencies = []
+        for _ in range(trials):
+            _activate(daemon)
+            procs = _loads(daemon, name, 5.0)
+            time.sleep(0.5)
+            latencies.append(_estop_latency(daemon, activate=False))
+            _stop(procs)
+    else:
+        latencies = [_estop_latency(daemon) for _ in range(trials)]
+        _stop(procs)
+    if name == "3600 s profile":
+        with _client(daemon) as c:
             c.call("stop_profile")
-        procs_now = c.status()["processes"]
-    for p in procs:
-        with contextlib.suppress(Exception):
-            p.kill()
-            p.wait(timeout=5)
     rss = {k: v.get("rss_mib") for k, v in procs_now.items()}
     lateness = np.array([r[FIELD_INDEX["lateness_us"]] for r in records]) if records else np.zeros(1)
     loop0, loop1 = before.get("loop", {}), after.get("loop", {})
@@ -181,13 +191,21 @@ def _row(daemon: Daemon, name: str, window: float, trials: int) -> dict[str, Any
     }
 
 
-def _estop_latency(daemon: Daemon) -> float | None:
+def _stop(procs: list[subprocess.Popen[bytes]]) -> None:
+    for p in procs:
+        with contextlib.suppress(Exception):
+            p.kill()
+            p.wait(timeout=5)
+
+
+def _estop_latency(daemon: Daemon, activate: bool = True) -> float | None:
     """ms from sending `estop` on the API to the end of the cycle that latched it (the cycle that
     sends the ESTOP frame and the disable), read from the loop's own telemetry; re-enables."""
     link = daemon.link
     assert link is not None and daemon.api is not None
-    _activate(daemon)
-    time.sleep(0.2)
+    if activate:
+        _activate(daemon)
+        time.sleep(0.2)
     cursor = link.telemetry.cursor(from_now=True)
     s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     try:

@@ -38,12 +38,14 @@ from sea_daemon.runtime.clock import MonotonicClock
 from sea_daemon.runtime.loop import FixedRateLoop, LoopStats
 from sea_daemon.runtime.rt import apply_realtime
 from sea_daemon.service.app import Daemon
+from sea_daemon.service.telemetry import FIELD_INDEX
 
 log = logging.getLogger(__name__)
 
 SIM_PLACEMENT = (
     "simulated SEA in a child process of the daemon (`sea sim` at SCHED_FIFO one below the loop) on "
-    "a sea_pipe link (AF_UNIX datagrams), as `sea daemon --sim` runs it: it does not share the GIL"
+    "a sea_pipe link (AF_UNIX datagrams), as `sea daemon --sim` runs it: it does not share the GIL; "
+    "the loop in its own process too (the GIL and breakdown rows: a loop thread of the service)"
 )
 _names = itertools.count()
 #: Fraction of missed cycles under which a rate counts as sustained.
@@ -138,6 +140,8 @@ def ensure_active(daemon: Daemon, torque: float = 1.0) -> bool:
     A machine stall (7 to 75 ms here) during the handshake or the warm-up trips SAMPLE_STALE:
     clear and retry. A machine too loaded to keep the samples fresh is measured anyway (the cycle
     still drains, decodes, runs law and supervisor, encodes and sends): the block says so."""
+    if daemon.engine is None:
+        return _ensure_active_over_link(daemon, torque)
     engine = daemon.engine
     assert engine is not None
     if engine.actuator.state is Lifecycle.ACTIVE and engine.safety.latched is None:
@@ -166,10 +170,38 @@ def ensure_active(daemon: Daemon, torque: float = 1.0) -> bool:
     return False
 
 
+def _ensure_active_over_link(daemon: Daemon, torque: float) -> bool:
+    """`ensure_active` for a loop in its own process: the same steps as commands."""
+    link = daemon.link
+    assert link is not None
+    state = link.fresh_snapshot()
+    for attempt in range(ENABLE_ATTEMPTS):
+        if state.get("lifecycle") == "active" and state.get("trip") is None:
+            break
+        try:
+            if state.get("trip") is not None:
+                time.sleep(0.1)
+                link.call("clear")
+            link.call("enable")
+        except (ValueError, TimeoutError) as exc:
+            log.warning("benchmark daemon: enable attempt %d refused: %s", attempt + 1, exc)
+        deadline = time.monotonic() + 1.0
+        while (state := link.fresh_snapshot()).get("lifecycle") != "active" and time.monotonic() < deadline:
+            time.sleep(0.01)
+    if state.get("lifecycle") != "active":
+        log.warning("benchmark daemon did not enable (%s): measuring it disabled", state.get("trip"))
+        return False
+    link.call("set_torque", torque, daemon.cfg.limits.command_hold_max)
+    return True
+
+
 @contextmanager
-def running_daemon(cfg: Config, rate: float, workdir: Path, torque: float = 1.0) -> Iterator[Daemon]:
+def running_daemon(
+    cfg: Config, rate: float, workdir: Path, torque: float = 1.0, loop_process: bool = True
+) -> Iterator[Daemon]:
     """A started `Daemon(sim=True, sim_process=True)` at `rate` (as `sea daemon --sim`), actuator
-    enabled and holding `torque` [N m]."""
+    enabled and holding `torque` [N m]; the loop in its own process, or (`loop_process=False`,
+    to look inside the cycle or at the API thread giving way) a thread of this one."""
     n = next(_names)
     daemon = Daemon(
         cfg,
@@ -179,7 +211,7 @@ def running_daemon(cfg: Config, rate: float, workdir: Path, torque: float = 1.0)
         sim_process=True,
         socket_path=str(workdir / f"bench-{n}.sock"),
         rate_hz=rate,
-        loop_process=False,  # measured from inside: the loop thread's own stats and engine
+        loop_process=loop_process,
     )
     try:
         daemon.start()
@@ -197,6 +229,8 @@ def _trips_since(daemon: Daemon, t0: float) -> list[str]:
 
 def daemon_window(daemon: Daemon, seconds: float, warmup: float = 0.0) -> Block:
     """Measure a running daemon's loop for `seconds`."""
+    if daemon.engine is None:
+        return _link_window(daemon, seconds, warmup)
     loop, engine = daemon.loop, daemon.engine
     assert loop is not None and engine is not None
     time.sleep(warmup)
@@ -207,6 +241,38 @@ def daemon_window(daemon: Daemon, seconds: float, warmup: float = 0.0) -> Block:
     block = _window(loop.stats, mark, "daemon", engine.rate_hz, seconds)
     block.trips = _trips_since(daemon, t0)
     block.active = engine.actuator.state is Lifecycle.ACTIVE
+    return block
+
+
+def _link_window(daemon: Daemon, seconds: float, warmup: float) -> Block:
+    """`daemon_window` for a loop in its own process: from the telemetry it writes (each record
+    carries the previous cycle's lateness and work) and its counters."""
+    link = daemon.link
+    assert link is not None
+    time.sleep(warmup)
+    ensure_active(daemon)
+    cursor = link.telemetry.cursor(from_now=True)
+    before = link.fresh_snapshot()
+    time.sleep(seconds)
+    rows = cursor.read()
+    after = link.fresh_snapshot()
+    i_late, i_work = FIELD_INDEX["lateness_us"], FIELD_INDEX["work_us"]
+    lat = np.array([r[i_late] for r in rows[1:]], dtype=float) * 1e-6
+    work = np.array([r[i_work] for r in rows[1:]], dtype=float) * 1e-6
+    c0, c1 = before.get("loop", {}), after.get("loop", {})
+    block = Block(
+        "daemon",
+        link.rate_hz,
+        seconds,
+        lat,
+        work,
+        int(c1.get("cycles", 0) - c0.get("cycles", 0)),
+        int(c1.get("missed", 0) - c0.get("missed", 0)),
+        int(c1.get("overruns", 0) - c0.get("overruns", 0)),
+    )
+    seen = set(before.get("events", []))
+    block.trips = [e for e in after.get("events", []) if "trip" in e and e not in seen]
+    block.active = after.get("lifecycle") == "active"
     return block
 
 
@@ -421,7 +487,8 @@ def gil_and_api(
     calls: dict[str, list[float]] = {}
     tel: dict[str, list[dict[str, Any]]] = {}
     run_s = mode.gil_block_s + 0.6
-    with running_daemon(cfg, 1000.0, workdir) as daemon:
+    # a loop thread: the question is what the API thread's GIL does to it (and the give-way)
+    with running_daemon(cfg, 1000.0, workdir, loop_process=False) as daemon:
         assert daemon.api is not None
         path = daemon.api.path
         time.sleep(0.3)
@@ -563,7 +630,7 @@ def phase_breakdown(cfg: Config, workdir: Path, seconds: float) -> dict[str, Any
         if owner == "module":
             setattr(engine_module, name, _timed(saved[name], sinks[label]))
     try:
-        with running_daemon(cfg, 1000.0, workdir) as daemon:
+        with running_daemon(cfg, 1000.0, workdir, loop_process=False) as daemon:  # timed inside
             engine = daemon.engine
             assert engine is not None
             owners = {"bus": engine.bus, "actuator": engine.actuator, "engine": engine}

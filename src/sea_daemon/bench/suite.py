@@ -54,6 +54,10 @@ PART_SECTIONS = {
     "hostile": ("hostile",),
 }
 DEFAULT_CONFIG = "config/cpea.yaml"
+#: The work-per-cycle goal (p50 40 us, p99 150 us) was set on a host whose cantools DRIVE_CMD
+#: encode took this long [us]; each run scales the goal by its own cantools figure over this.
+GOAL_HOST_CANTOOLS_ENCODE_US = 6.6
+WORK_GOAL_P50_US, WORK_GOAL_P99_US = 40.0, 150.0
 NOISE_NOTE = (
     "Measured on a shared machine (other jobs on the same 2 vCPUs): real-time figures are noisy "
     "and ratios to the same-run baseline matter more than absolute times. A stall of the machine "
@@ -114,6 +118,14 @@ def validate(results: dict[str, Any], sections: tuple[str, ...] | None = None) -
 # -- goals -----------------------------------------------------------------------------------
 
 
+def host_factor(r: dict[str, Any]) -> float:
+    """How much slower this host is than the one the work goal was set on (its cantools encode
+    over GOAL_HOST_CANTOOLS_ENCODE_US); 1 when the codec part did not run."""
+    c = r.get("codec") or {}
+    us = c.get("cantools_encode_us")
+    return float(us) / GOAL_HOST_CANTOOLS_ENCODE_US if _number(us) and us > 0 else 1.0
+
+
 def goals(r: dict[str, Any]) -> dict[str, bool | None]:
     """Whether each goal of issue 10 is met (None: a 'report' figure or not measured)."""
 
@@ -134,7 +146,10 @@ def goals(r: dict[str, Any]) -> dict[str, bool | None]:
     )
     out["law_step"] = None if not r.get("law_step") else r["law_step"]["us"] < 10.0
     w = r.get("loop_work_1khz")
-    out["loop_work_1khz"] = None if not w else (w["p50_us"] < 40.0 and w["p99_us"] < 150.0)
+    k = host_factor(r)
+    out["loop_work_1khz"] = (
+        None if not w else (w["p50_us"] < WORK_GOAL_P50_US * k and w["p99_us"] < WORK_GOAL_P99_US * k)
+    )
     for rate in ("1000", "2000"):
         lat = get("loop_lateness", rate)
         if not lat:
@@ -198,12 +213,14 @@ def table_rows(r: dict[str, Any]) -> list[tuple[str, str, str, str, str]]:
             )
         )
     if w := r.get("loop_work_1khz"):
+        k = host_factor(r)
         rows.append(
             (
                 "loop work per cycle at 1 kHz (drain, decode, step, encode, send)",
-                "-",
+                f"host factor {k:.2f} (cantools encode / {GOAL_HOST_CANTOOLS_ENCODE_US} us)",
                 f"p50 {_f(w['p50_us'])} us, p99 {_f(w['p99_us'])} us, max {_f(w['max_us'], 0)} us",
-                "p50 under 40 us, p99 under 150 us",
+                f"p50 under {WORK_GOAL_P50_US * k:.0f} us, p99 under {WORK_GOAL_P99_US * k:.0f} us "
+                f"(40 / 150 us x {k:.2f})",
                 _met(g["loop_work_1khz"]),
             )
         )

@@ -20,9 +20,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
-import numpy as np
+if TYPE_CHECKING:
+    pass
+
 
 __all__ = [
     "Discretization",
@@ -86,6 +88,8 @@ def discretize_first_order(
     method: Discretization = Discretization.TUSTIN,
 ) -> FirstOrderCoeffs:
     """Discretize ``(num[0] s + num[1]) / (den[0] s + den[1])`` at sample time ``dt`` [s]."""
+    import numpy as np  # design and analysis only: the loop process never imports numpy
+
     if not (dt > 0.0 and math.isfinite(dt)):
         raise ValueError(f"dt must be finite and > 0, got {dt!r}")
     if den[0] <= 0.0 or den[1] < 0.0:

@@ -23,12 +23,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
-
-import numpy as np
-from numpy.typing import NDArray
+from typing import TYPE_CHECKING, NamedTuple
 
 from sea_daemon.control.model import SeaModel, motor_encoder_step, spring_encoder_step
+
+if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
+
 
 __all__ = [
     "KalmanCoeffs",
@@ -108,14 +110,17 @@ class KalmanCoeffs:
     k30: float
     k31: float
     dt: float
-    A: NDArray[np.float64]
-    Bu: NDArray[np.float64]
-    K: NDArray[np.float64]
-    P: NDArray[np.float64]
+    # the design's matrices, as plain nested tuples (picklable without numpy, for the loop
+    # process); np.asarray(...) gives them back as arrays for analysis
+    A: tuple[tuple[float, ...], ...]
+    Bu: tuple[float, ...]
+    K: tuple[tuple[float, ...], ...]
+    P: tuple[tuple[float, ...], ...]
 
 
 def kalman_design(model: SeaModel, noise: KalmanNoise, dt: float) -> KalmanCoeffs:
     """Discretize the model at ``dt`` [s] (ZOH, Van Loan) and solve the DARE once for the gain."""
+    import numpy as np  # design and analysis only: the loop process never imports numpy
     from scipy import linalg  # design time only: the loop process never imports scipy
 
     J = model.J_out
@@ -161,11 +166,15 @@ def kalman_design(model: SeaModel, noise: KalmanNoise, dt: float) -> KalmanCoeff
         k30=float(K[3, 0]),
         k31=float(K[3, 1]),
         dt=dt,
-        A=Ad,
-        Bu=Bd[:, 0].copy(),
-        K=K,
-        P=P,
+        A=_rows(Ad),
+        Bu=tuple(float(v) for v in Bd[:, 0]),
+        K=_rows(K),
+        P=_rows(P),
     )
+
+
+def _rows(m: NDArray[np.float64]) -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(float(v) for v in row) for row in m)
 
 
 class KalmanState(NamedTuple):

@@ -22,15 +22,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeAlias
 
-import numpy as np
-from numpy.typing import NDArray
+if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
+
 
 if TYPE_CHECKING:
     from scipy import signal
 
-Poly = NDArray[np.float64]
+Poly: TypeAlias = "NDArray[np.float64]"
 
 __all__ = [
     "PAPER_KD",
@@ -128,10 +130,14 @@ def h_ratio(motor_counts_per_turn: float, gear_ratio: float, spring_bits: int) -
 
 
 def _poly(*coeffs: float) -> Poly:
+    import numpy as np  # design and analysis only: the loop process never imports numpy
+
     return np.asarray(coeffs, dtype=np.float64)
 
 
 def _as_poly(p: object) -> Poly:
+    import numpy as np  # design and analysis only: the loop process never imports numpy
+
     return np.asarray(p, dtype=np.float64)
 
 
@@ -166,17 +172,22 @@ def spring_deflection_tf(model: SeaModel, *, fixed_output: bool = True) -> signa
 
 def loop_gain(model: SeaModel, *, fixed_output: bool = True) -> tuple[Poly, Poly]:
     """Numerator and denominator (descending powers of s) of ``K_s P_m T_s`` [-]."""
+    import numpy as np  # design and analysis only: the loop process never imports numpy
+
     ns, ds = _spring_nd(model, fixed_output)
     return model.K_s * ns, _as_poly(np.polymul(_poly(model.J_out, model.B_out), ds))
 
 
 def pd_tf(kp: float, kd: float, tau_d: float = 0.0) -> tuple[Poly, Poly]:
     """Numerator and denominator of ``C_f = Kp + Kd s / (tau_d s + 1)`` (``tau_d`` [s])."""
+    import numpy as np  # design and analysis only: the loop process never imports numpy
+
     return _as_poly(np.polyadd(kp * _poly(tau_d, 1.0), _poly(kd, 0.0))), _poly(tau_d, 1.0)
 
 
 def motor_to_spring_torque(model: SeaModel, *, fixed_output: bool = True) -> signal.TransferFunction:
     """Open loop ``tau_s / tau_m = K_s P_m T_s / (1 + K_s P_m T_s)`` [-]."""
+    import numpy as np  # design and analysis only: the loop process never imports numpy
     from scipy import signal  # design time only: the loop process never imports scipy
 
     nl, dl = loop_gain(model, fixed_output=fixed_output)
@@ -199,6 +210,7 @@ def closed_loop(
     ``L = K_s P_m T_s``. The ``1 +`` in the denominator is the motor torque that reaches the
     spring directly, which the paper's PD form keeps.
     """
+    import numpy as np  # design and analysis only: the loop process never imports numpy
     from scipy import signal  # design time only: the loop process never imports scipy
 
     nl, dl = loop_gain(model, fixed_output=fixed_output)
@@ -225,6 +237,7 @@ def dfm_loop_discrete_poles(
     motor-side ``J_m, B_m`` into the output-side loop: the gear-ratio mistake of TFOB-NOTES
     pitfall 1, unstable at 1 and 5 kHz. Stable iff all poles are inside the unit circle.
     """
+    import numpy as np  # design and analysis only: the loop process never imports numpy
     from scipy import linalg  # design time only: the loop process never imports scipy
 
     J = model.J_m_motor if use_motor_side_inertia else model.J_out

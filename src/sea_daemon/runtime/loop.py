@@ -21,11 +21,13 @@ import time
 from array import array
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from sea_daemon.runtime.clock import Clock
+
+if TYPE_CHECKING:
+    import numpy as np
+
 
 CycleFn = Callable[[float, float], None]
 
@@ -89,6 +91,8 @@ class LoopStats:
         self.last_work = work
 
     def _series(self, which: array[float]) -> np.ndarray[Any, np.dtype[np.float64]]:
+        import numpy as np  # design and analysis only: the loop process never imports numpy
+
         n = min(self.cycles, self.size)
         return np.frombuffer(which, dtype=np.float64)[:n].copy()  # a copy: the loop keeps writing
 
@@ -96,6 +100,8 @@ class LoopStats:
     def _dist(values: np.ndarray[Any, np.dtype[np.float64]]) -> Distribution:
         """Nearest-rank percentiles by `np.partition`, which releases the GIL: a pure-Python sort
         of the 65536-cycle ring held it 10 to 30 ms, stalling the loop from the API thread."""
+        import numpy as np  # design and analysis only: the loop process never imports numpy
+
         n = int(values.size)
         if n == 0:
             return Distribution(0.0, 0.0, 0.0, 0.0, 0)

@@ -82,7 +82,6 @@ TELEMETRY_PUSH_S = 0.01
 #: Cycles of loop timing kept for the percentiles in `status`.
 TIMING_WINDOW = 65_536
 LIFECYCLES = list(LIFECYCLE_INDEX)
-ACTIVE_INDEX = LIFECYCLE_INDEX[Lifecycle.ACTIVE]
 #: The server thread's timer slack [ns] while it gives way to the loop: its sleeps to a
 #: cycle's end wake within this of the time asked (the kernel's default slack is 50 us).
 GIVE_WAY_TIMER_SLACK_NS = 1000
@@ -675,18 +674,19 @@ class ApiServer:
         """Refuse at once what the loop would refuse: a torque command while tripped or inactive
         (the loop checks again when it runs the command; this only answers sooner)."""
         latest = self.link.telemetry.latest()
-        if latest is None:
-            return
-        trip = int(latest[FIELD_INDEX["trip"]])
+        if latest is not None:
+            trip = int(latest[FIELD_INDEX["trip"]])
+            lifecycle = LIFECYCLES[int(latest[FIELD_INDEX["lifecycle"]])]
+        else:  # no cycle yet
+            snap = self.link.snapshot()
+            trip = int(snap.get("trip_code", 0))
+            lifecycle = Lifecycle(snap.get("lifecycle", Lifecycle.UNCONFIGURED.value))
         if trip:
             detail = self.link.snapshot().get("trip_detail") or ""
-            detail = f" ({detail})" if detail else ""
-            raise ApiError(
-                "refused", f"trip {TripReason(trip).name} is latched{detail}: clear it and enable first"
-            )
-        lifecycle = int(latest[FIELD_INDEX["lifecycle"]])
-        if lifecycle != ACTIVE_INDEX:
-            raise ApiError("refused", f"actuator is {LIFECYCLES[lifecycle].value}: enable it first")
+            why = f"trip {TripReason(trip).name} is latched" + (f" ({detail})" if detail else "")
+            raise ApiError("refused", f"{why}: clear it and enable first")
+        if lifecycle is not Lifecycle.ACTIVE:
+            raise ApiError("refused", f"actuator is {lifecycle.value}: enable it first")
 
     def _run_profile(self, args: dict[str, Any]) -> Any:
         rate_hz = self.link.rate_hz
@@ -841,12 +841,9 @@ class ApiServer:
         latest = link.telemetry.latest()
         params = link.coeffs.params
         lim = self.cfg.limits
+        # every loop field from one snapshot, so they agree with each other (one cycle's state)
         lifecycle = loop_state.get("lifecycle", Lifecycle.UNCONFIGURED.value)
         trip, trip_code = loop_state.get("trip"), loop_state.get("trip_code", 0)
-        if latest is not None:  # fresher than the snapshot
-            lifecycle = LIFECYCLES[int(latest[FIELD_INDEX["lifecycle"]])].value
-            trip_code = int(latest[FIELD_INDEX["trip"]])
-            trip = TripReason(trip_code).name if trip_code else None
         out: dict[str, Any] = {
             "lifecycle": lifecycle,
             "actuator_error": loop_state.get("actuator_error", ""),
@@ -866,8 +863,8 @@ class ApiServer:
             "kd": params.pd.kd,
             "feedforward": params.pd.feedforward,
             "rate_hz": link.rate_hz,
-            "cycle": int(latest[FIELD_INDEX["cycle"]]) if latest is not None else loop_state.get("cycle", 0),
-            "time": float(latest[FIELD_INDEX["t"]]) if latest is not None else loop_state.get("time", 0.0),
+            "cycle": loop_state.get("cycle", 0),
+            "time": loop_state.get("time", 0.0),
             "profile": loop_state.get("profile"),
             "profile_progress": loop_state.get("profile_progress"),
             "recording": None
@@ -958,16 +955,14 @@ class ApiServer:
                 if c.cursor:
                     c.dropped += (cur.lost - lost) // c.decimation
         metrics = self._metrics
-        i_late, i_work, i_k = FIELD_INDEX["lateness_us"], FIELD_INDEX["work_us"], FIELD_INDEX["profile_cycle"]
-        i_ref, i_sensor = FIELD_INDEX["tau_ref"], FIELD_INDEX["tau_sensor"]
-        est = [FIELD_INDEX[n] for n in ("tau_hat", "tau_dfm", "tau_mdob", "tau_tfob", "tau_kalman")]
+        i_late, i_work = FIELD_INDEX["lateness_us"], FIELD_INDEX["work_us"]
         for r in fresh:
             j = self._timed % TIMING_WINDOW
             self._lateness[j] = r[i_late] * 1e-6
             self._work[j] = r[i_work] * 1e-6
             self._timed += 1
-            if metrics is not None and r[i_k] >= 0:
-                metrics.update(r[i_k], r[i_ref], r[i_sensor], tuple(r[i] for i in est))
+            if metrics is not None:
+                metrics.update_record(r)
         if any(c.cursor for c in self.clients.values()):
             self._fresh.extend(fresh)
         self._finish_profile()

@@ -54,6 +54,9 @@ CONFIGURE_WAIT_S = 10.0
 #: The loop's start: imports, bus, and its real-time set-up (mlockall can take seconds under TCG).
 LOOP_START_WAIT_S = 60.0
 LOOP_STOP_WAIT_S = 3.0
+#: The loop process's environment on top of ours: numpy's BLAS starts no thread pool there (each
+#: thread's stack and buffers would be locked by mlockall: 185 -> see the README), one malloc arena.
+LOOP_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MALLOC_ARENA_MAX": "1"}
 #: The command channel's socket buffers (a profile's plan is a few KiB; answers are small).
 CHANNEL_BUFFER_BYTES = 1 << 20
 
@@ -192,7 +195,11 @@ class Daemon:
         cmd = [sys.executable, "-m", "sea_daemon.service.loop_process"]
         cmd += ["--sock", str(theirs.fileno()), "--shm", str(shm_fd)]
         self._loop_child = subprocess.Popen(
-            cmd, stdin=subprocess.DEVNULL, pass_fds=(theirs.fileno(), shm_fd), close_fds=True
+            cmd,
+            stdin=subprocess.DEVNULL,
+            pass_fds=(theirs.fileno(), shm_fd),
+            close_fds=True,
+            env={**os.environ, **LOOP_ENV},
         )
         theirs.close()
         os.close(shm_fd)

@@ -77,6 +77,7 @@ class LoopLink:
         self._snapshot: dict[str, Any] = {}
         self._snapshot_at = -math.inf
         self._snapshot_req: LoopRequest | None = None
+        self._changed_at = -math.inf  # when the loop last said something changed
         self._heartbeat_at = -math.inf
         self._lock = threading.Lock()
         #: the loop's host in this very thread (lockstep): snapshots are taken from it directly
@@ -159,7 +160,8 @@ class LoopLink:
         if req is not None and req.done.is_set():
             if req.error is None:
                 self._snapshot = req.result
-                self._snapshot_at = req.sent
+                # asked before the loop's last news: it may predate it, ask again
+                self._snapshot_at = req.sent if req.sent > self._changed_at else -math.inf
             self._snapshot_req = req = None
         if req is None and now - self._snapshot_at > SNAPSHOT_MAX_AGE_S and not self.closed:
             self._snapshot_req = self.request("snapshot")
@@ -201,6 +203,8 @@ class LoopLink:
                 _, rid, ok, value = msg
                 with self._lock:
                     req = self._pending.pop(rid, None)
+                if req is not None and req.op != "snapshot":
+                    self._changed()  # a command ran: the state it changed is news
                 if req is not None:
                     if ok:
                         req.result = value
@@ -209,7 +213,9 @@ class LoopLink:
                         self._finish(req, _loop_error(*value))
             elif kind == "event":
                 self.events += 1
+                self._changed()
             elif kind == "profile_end":
+                self._changed()
                 self.profiles_done += 1
                 self.last_profile_end = (msg[1], msg[2])
                 self.profile_done.set()
@@ -217,6 +223,10 @@ class LoopLink:
                 self.info = msg[1]
             elif kind == "failed":
                 self.failure = msg[1]
+
+    def _changed(self) -> None:
+        self._changed_at = time.monotonic()
+        self._snapshot_at = -math.inf
 
     def _closed(self, why: str) -> None:
         if self.closed:

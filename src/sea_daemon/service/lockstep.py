@@ -91,8 +91,14 @@ class Lockstep:
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         shared = mmap.mmap(-1, layout(cfg.loop.telemetry_ring)[0])
         link = LoopLink(ours, shared, cfg, make_law(law_params(cfg, engine.rate_hz)))
-        link.info = {"pid": os.getpid(), "rate_hz": engine.rate_hz, "protocol_version": self.codec.protocol_version,
-                     "interface": "loopback", "channel": self.channel, "bus_end": 0}
+        link.info = {
+            "pid": os.getpid(),
+            "rate_hz": engine.rate_hz,
+            "protocol_version": self.codec.protocol_version,
+            "interface": "loopback",
+            "channel": self.channel,
+            "bus_end": 0,
+        }
         engine.telemetry = link.telemetry
         stats = engine.loop_stats or LoopStats()
         engine.loop_stats = stats

@@ -105,7 +105,8 @@ class LoopHost:
         self._loss_pending_disable = False
         self.replies_dropped = 0
         self.estops_received = 0
-        self.stop = threading.Event()
+        self.stop = threading.Event()  # the fixed-rate loop runs until this is set
+        self.external_stop: threading.Event | None = None  # a signal or the thread's owner
         self._stop_in = -1
         self._inbox = bytearray(MESSAGE_MAX_BYTES)  # recv(n) would allocate n bytes per call
         self._events_sent = engine.event_count
@@ -140,6 +141,8 @@ class LoopHost:
             self._stop_in -= 1
             if self._stop_in < 0:
                 self.stop.set()
+        elif self.external_stop is not None and self.external_stop.is_set():
+            self.stop.set()
 
     def _poll_estop(self, now: float) -> None:
         assert self.estop_sock is not None
@@ -401,11 +404,7 @@ def run_loop(
         }
         host._send(("ready", info))
 
-        def either_stop() -> None:
-            stop.wait()
-            host.stop.set()
-
-        threading.Thread(target=either_stop, name="sea-loop-stop", daemon=True).start()
+        host.external_stop = stop
         loop.run(host.stop)
         _safe_exit(engine)
     finally:

@@ -49,6 +49,9 @@ from sea_daemon.service.telemetry import FIELDS, Cursor, TelemetryRing
 
 log = logging.getLogger(__name__)
 
+#: A file holding disk space for the final meta.json until the recording stops.
+META_RESERVE = ".meta-reserve"
+META_RESERVE_BYTES = 64 << 10
 SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,80}\Z")
 #: How often the reader thread empties the loop's rings [s] (the rings hold seconds).
 DRAIN_PERIOD_S = 0.02
@@ -286,6 +289,8 @@ class Recorder:
             raise ApiError("io_error", f"cannot create {self.directory}: {io_error_text(exc)}") from exc
         try:
             self._write_meta(final=False)
+            # room kept for the final meta.json: a recording that fills the disk can still say so
+            (self.directory / META_RESERVE).write_bytes(bytes(META_RESERVE_BYTES))
             if self.writer == "process":
                 self._start_process()
             else:
@@ -523,7 +528,19 @@ class Recorder:
             **(self.final_meta if final else {}),
             **(self.summary() if final else {}),
         }
-        (self.directory / "meta.json").write_text(json.dumps(meta, indent=2, default=str))
+        # written aside, then renamed: a full disk leaves the previous meta.json whole, never torn
+        if final:
+            with contextlib.suppress(OSError):
+                (self.directory / META_RESERVE).unlink()  # frees the room kept for this
+        path = self.directory / "meta.json"
+        tmp = path.with_name("meta.json.tmp")
+        try:
+            tmp.write_text(json.dumps(meta, indent=2, default=str))
+            os.replace(tmp, path)
+        except OSError:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            raise
 
 
 # -- the writer process ----------------------------------------------------------------------------
