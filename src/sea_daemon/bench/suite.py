@@ -121,8 +121,7 @@ def validate(results: dict[str, Any], sections: tuple[str, ...] | None = None) -
 def host_factor(r: dict[str, Any]) -> float:
     """How much slower this host is than the one the work goal was set on (its cantools encode
     over GOAL_HOST_CANTOOLS_ENCODE_US); 1 when the codec part did not run."""
-    c = r.get("codec") or {}
-    us = c.get("cantools_encode_us")
+    us: Any = (r.get("codec") or {}).get("cantools_encode_us")
     return float(us) / GOAL_HOST_CANTOOLS_ENCODE_US if _number(us) and us > 0 else 1.0
 
 
