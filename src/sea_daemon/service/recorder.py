@@ -44,7 +44,7 @@ import can
 import sea_daemon
 from sea_daemon.config import Config, to_mapping
 from sea_daemon.errors import ApiError
-from sea_daemon.service.shm import ShmCanRing, ShmCursor, ShmRing
+from sea_daemon.service.shm import ShmCanRing, ShmRing
 from sea_daemon.service.telemetry import FIELDS, Cursor, TelemetryRing
 
 log = logging.getLogger(__name__)
@@ -220,7 +220,7 @@ class Recorder:
         writer: str = "thread",
     ) -> None:
         self.directory = directory
-        self.cursor: Cursor | ShmCursor = telemetry.cursor(from_now=True)
+        self.cursor: Cursor = telemetry.cursor(from_now=True)
         self.can_cursor = can_ring.ring.cursor(from_now=True) if can_ring else None
         self.cfg = cfg
         self.extra_meta = extra_meta or {}

@@ -5,8 +5,8 @@ A ring is a header (its size and a write count) and `size` fixed-width records p
 never allocates and never waits for a reader. Each record carries its own sequence number at
 both ends, so a reader that was overtaken while copying (the writer reused the slot) sees the
 numbers disagree and counts the record as lost instead of returning a torn one. Readers keep
-their own cursor, as with the in-process `telemetry.TelemetryRing`, whose interface this copies
-(`push`, `latest`, `cursor`, `count`, `size`), so the recorder and the API read either.
+their own `telemetry.Cursor`, as on the in-process `telemetry.TelemetryRing`, whose interface
+this shares (`push`, `get`, `latest`, `cursor`, `count`, `size`): the recorder and the API read either.
 
 The memory is an anonymous `memfd` (`make_buffer`) whose descriptor the service passes to the
 loop process; both map it. In the daemon's thread mode both sides map the same buffer.
@@ -19,7 +19,7 @@ import os
 import struct
 from typing import Any
 
-from sea_daemon.service.telemetry import FIELDS
+from sea_daemon.service.telemetry import FIELDS, Cursor
 
 HEADER = struct.Struct("<QQQQ")  # magic, size, record bytes, write count
 _COUNT = struct.Struct("<Q")
@@ -106,50 +106,10 @@ class ShmRing:
         n = self.count
         return self.get(n - 1) if n else None
 
-    def cursor(self, from_now: bool = True) -> ShmCursor:
+    def cursor(self, from_now: bool = True) -> Cursor:
         """A reader starting at the newest record (or at the oldest kept one)."""
         n = self.count
-        return ShmCursor(self, n if from_now else max(0, n - self.size))
-
-
-class ShmCursor:
-    """One reader's position in a shared ring, with its count of records lost to overwriting."""
-
-    __slots__ = ("lost", "position", "ring")
-
-    def __init__(self, ring: ShmRing, position: int) -> None:
-        self.ring = ring
-        self.position = position
-        self.lost = 0
-
-    def read(self, max_records: int = 1 << 30) -> list[tuple[Any, ...]]:
-        """Every record written since the last read (at most `max_records`), oldest first."""
-        ring = self.ring
-        end = ring.count
-        oldest = end - ring.size + 1  # the slot being written may be the oldest: skip it
-        if self.position < oldest:
-            self.lost += oldest - self.position
-            self.position = oldest
-        stop = min(end, self.position + max_records)
-        out: list[tuple[Any, ...]] = []
-        get = ring.get
-        for i in range(self.position, stop):
-            rec = get(i)
-            if rec is None:  # overtaken while reading
-                self.lost += 1
-            else:
-                out.append(rec)
-        self.position = stop
-        return out
-
-    def skip_to_end(self) -> None:
-        """Jump to the newest record without reading."""
-        self.position = self.ring.count
-
-    @property
-    def behind(self) -> int:
-        """Records written but not yet read."""
-        return self.ring.count - self.position
+        return Cursor(self, n if from_now else max(0, n - self.size))
 
 
 class ShmCanRing:
@@ -182,12 +142,12 @@ class _CanFrames(ShmRing):
 
     __slots__ = ()
 
-    def cursor(self, from_now: bool = True) -> ShmCursor:
+    def cursor(self, from_now: bool = True) -> Cursor:
         n = self.count
         return _CanCursor(self, n if from_now else max(0, n - self.size))
 
 
-class _CanCursor(ShmCursor):
+class _CanCursor(Cursor):
     __slots__ = ()
 
     def read(self, max_records: int = 1 << 30) -> list[tuple[Any, ...]]:

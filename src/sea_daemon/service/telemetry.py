@@ -8,7 +8,7 @@ and never grows a queue: its losses are counted instead.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Protocol
 
 #: Columns of a telemetry record, in order. Torques [N m] and angles [rad] are output side.
 FIELDS: tuple[str, ...] = (
@@ -62,12 +62,15 @@ class TelemetryRing:
         self._buf[self.count % self.size] = record
         self.count += 1
 
+    def get(self, i: int) -> tuple[Any, ...] | None:
+        """Record number `i` (in one process a record is never torn; the caller keeps `i` within
+        the last `size`)."""
+        rec: tuple[Any, ...] = self._buf[i % self.size]
+        return rec
+
     def latest(self) -> tuple[Any, ...] | None:
         """The newest record, or None before the first."""
-        if self.count == 0:
-            return None
-        rec: tuple[Any, ...] = self._buf[(self.count - 1) % self.size]
-        return rec
+        return self.get(self.count - 1) if self.count else None
 
     def cursor(self, from_now: bool = True) -> Cursor:
         """A reader starting at the newest record (or at the oldest kept one)."""
@@ -75,12 +78,24 @@ class TelemetryRing:
         return Cursor(self, start)
 
 
+class Ring(Protocol):
+    """What a cursor reads: this module's ring, or a shared-memory one (`service.shm`)."""
+
+    @property
+    def count(self) -> int: ...
+
+    @property
+    def size(self) -> int: ...
+
+    def get(self, i: int) -> tuple[Any, ...] | None: ...
+
+
 class Cursor:
     """One reader's position in a ring, with its count of records lost to overwriting."""
 
     __slots__ = ("lost", "position", "ring")
 
-    def __init__(self, ring: TelemetryRing, position: int) -> None:
+    def __init__(self, ring: Ring, position: int) -> None:
         self.ring = ring
         self.position = position
         self.lost = 0
@@ -94,8 +109,9 @@ class Cursor:
             self.lost += oldest - self.position
             self.position = oldest
         stop = min(end, self.position + max_records)
-        buf, size = ring._buf, ring.size
-        out = [buf[i % size] for i in range(self.position, stop)]
+        got = [ring.get(i) for i in range(self.position, stop)]
+        out = [r for r in got if r is not None]
+        self.lost += len(got) - len(out)  # overtaken while reading (a shared ring only)
         self.position = stop
         return out
 
