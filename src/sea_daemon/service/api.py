@@ -325,6 +325,8 @@ class ApiServer:
     def _turn(self, busy: list[Client]) -> list[Client]:
         """One turn: socket events, left-over lines, answers from the loop, telemetry."""
         events = self.selector.select(timeout=0.0 if busy else 0.01)
+        # an e-stop is answered before any other client's work of this turn
+        events.sort(key=lambda ev: not _asks_estop(ev[0].data))
         for key, mask in events:
             self._give_way()
             if key.data == "wake":
@@ -827,11 +829,18 @@ class ApiServer:
             threading.Thread(target=close, name="sea-rec-stop", daemon=True).start()
         return req
 
+    _dists: tuple[float, Distribution, Distribution] | None = None
+
     def _loop_dists(self) -> tuple[Distribution, Distribution]:
         """Lateness and work distributions of the recent cycles, from the telemetry this
-        process follows (the loop computes no percentile: that costs a millisecond)."""
-        n = min(self._timed, TIMING_WINDOW)
-        return _dist(self._lateness[:n]), _dist(self._work[:n])
+        process follows (the loop computes no percentile), recomputed at most every
+        LOOP_STATS_MAX_AGE_S: two sorts of 65,536 samples cost milliseconds, and a status flood
+        would otherwise keep an e-stop waiting behind them."""
+        now = time.monotonic()
+        if self._dists is None or now - self._dists[0] > LOOP_STATS_MAX_AGE_S:
+            n = min(self._timed, TIMING_WINDOW)
+            self._dists = (now, _dist(self._lateness[:n]), _dist(self._work[:n]))
+        return self._dists[1], self._dists[2]
 
     def status(self) -> dict[str, Any]:
         """A snapshot for `sea status` and the dashboard: the loop's state (at most
@@ -1057,6 +1066,15 @@ class ApiServer:
         with contextlib.suppress(KeyError, ValueError, OSError):
             self.selector.unregister(client.sock)
         client.sock.close()
+
+
+def _asks_estop(data: Any) -> bool:
+    """A client whose unread input may hold an e-stop (peeked, never consumed)."""
+    if not isinstance(data, Client):
+        return False
+    with contextlib.suppress(OSError):
+        return b'"estop"' in data.inbuf or b'"estop"' in data.sock.recv(4096, socket.MSG_PEEK)
+    return False
 
 
 def _dist(seconds: np.ndarray[Any, np.dtype[np.float64]]) -> Distribution:

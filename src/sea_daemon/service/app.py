@@ -194,6 +194,8 @@ class Daemon:
         assert self.link is not None
         cmd = [sys.executable, "-m", "sea_daemon.service.loop_process"]
         cmd += ["--sock", str(theirs.fileno()), "--shm", str(shm_fd)]
+        # the loop process logs at this process's level (its lines go to the same stderr)
+        cmd += ["--log-level", logging.getLevelName(logging.getLogger("sea_daemon").getEffectiveLevel())]
         self._loop_child = subprocess.Popen(
             cmd,
             stdin=subprocess.DEVNULL,
