@@ -6,7 +6,8 @@ Loads (each from client processes of their own, for the row's window): 4 clients
 `api.max_clients`; a 3600 s profile submitted (and played); a profile bomb submitted again and
 again (refused). Per row: the loop's lateness p99 and miss rate over the window (from the
 telemetry the loop writes), trips, the e-stop latency (request sent to the end of the cycle that
-put ESTOP on the bus: the frame goes out at that cycle's end), and each process's resident memory.
+put ESTOP on the bus: the frame goes out at that cycle's end), through the API and through the
+loop's own e-stop socket, and each process's resident memory.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import numpy as np
 from sea_daemon.bench.common import Mode
 from sea_daemon.config import Config, apply_overrides, config_from_mapping, to_mapping
 from sea_daemon.service.app import Daemon
+from sea_daemon.service.sockpath import send_estop_datagram
 from sea_daemon.service.telemetry import FIELD_INDEX
 
 BOMB = {
@@ -159,15 +161,17 @@ def _row(daemon: Daemon, name: str, window: float, trials: int) -> dict[str, Any
         # every slot of this user is taken: the e-stop gets in, but nothing may re-enable
         # between trials; so each trial takes the slots anew once the actuator is active
         _stop(procs)
-        latencies = []
-        for _ in range(trials):
+        latencies: list[float | None] = []
+        direct: list[float | None] = []
+        for i in range(2 * trials):
             _activate(daemon)
             procs = _loads(daemon, name, 5.0)
             time.sleep(0.5)
-            latencies.append(_estop_latency(daemon, activate=False))
+            (direct if i % 2 else latencies).append(_estop_latency(daemon, False, datagram=bool(i % 2)))
             _stop(procs)
     else:
         latencies = [_estop_latency(daemon) for _ in range(trials)]
+        direct = [_estop_latency(daemon, datagram=True) for _ in range(trials)]
         _stop(procs)
     if name == "3600 s profile":
         with _client(daemon) as c:
@@ -178,6 +182,7 @@ def _row(daemon: Daemon, name: str, window: float, trials: int) -> dict[str, Any
     due = sum(loop1.get(k, 0) - loop0.get(k, 0) for k in ("cycles", "missed"))
     missed = loop1.get("missed", 0) - loop0.get("missed", 0)
     lat = [x for x in latencies if x is not None]
+    dgram = [x for x in direct if x is not None]
     return {
         "lateness_p99_us": float(np.percentile(lateness, 99)),
         "miss_rate": missed / due if due > 0 else 0.0,
@@ -185,7 +190,9 @@ def _row(daemon: Daemon, name: str, window: float, trials: int) -> dict[str, Any
         "trip_texts": trips[:3],
         "estop_p50_ms": float(np.percentile(lat, 50)) if lat else math.nan,
         "estop_p99_ms": float(np.percentile(lat, 99)) if lat else math.nan,
-        "estop_lost": len(latencies) - len(lat),
+        "estop_lost": len(latencies) - len(lat) + len(direct) - len(dgram),
+        "estop_datagram_p50_ms": float(np.percentile(dgram, 50)) if dgram else math.nan,
+        "estop_datagram_p99_ms": float(np.percentile(dgram, 99)) if dgram else math.nan,
         "rss_loop_mib": rss.get("loop"),
         "rss_service_mib": rss.get("service"),
     }
@@ -198,9 +205,10 @@ def _stop(procs: list[subprocess.Popen[bytes]]) -> None:
             p.wait(timeout=5)
 
 
-def _estop_latency(daemon: Daemon, activate: bool = True) -> float | None:
-    """ms from sending `estop` on the API to the end of the cycle that latched it (the cycle that
-    sends the ESTOP frame and the disable), read from the loop's own telemetry; re-enables."""
+def _estop_latency(daemon: Daemon, activate: bool = True, datagram: bool = False) -> float | None:
+    """ms from sending `estop` on the API (or, `datagram`, to the loop's e-stop socket, as
+    `sea estop` also does) to the end of the cycle that latched it (the cycle that sends the
+    ESTOP frame and the disable), read from the loop's own telemetry."""
     link = daemon.link
     assert link is not None and daemon.api is not None
     if activate:
@@ -211,7 +219,10 @@ def _estop_latency(daemon: Daemon, activate: bool = True) -> float | None:
     try:
         s.connect(daemon.api.path)
         t0 = time.monotonic()
-        s.sendall(b'{"v": 1, "id": 1, "op": "estop"}\n')
+        if datagram:
+            send_estop_datagram(daemon.api.path)
+        else:
+            s.sendall(b'{"v": 1, "id": 1, "op": "estop"}\n')
         deadline = t0 + 2.0
         i_trip, i_t = FIELD_INDEX["trip"], FIELD_INDEX["t"]
         i_late, i_work = FIELD_INDEX["lateness_us"], FIELD_INDEX["work_us"]

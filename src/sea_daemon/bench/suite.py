@@ -40,7 +40,15 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     "memory": ("rss_start_mb", "rss_end_mb", "seconds"),
     "hostile": ("window_s", "estop_trials"),
 }
-HOSTILE_KEYS = ("lateness_p99_us", "miss_rate", "trips", "estop_p50_ms", "estop_p99_ms", "rss_loop_mib")
+HOSTILE_KEYS = (
+    "lateness_p99_us",
+    "miss_rate",
+    "trips",
+    "estop_p50_ms",
+    "estop_p99_ms",
+    "estop_datagram_p99_ms",
+    "rss_loop_mib",
+)
 LATENESS_KEYS = ("miss_rate", "bare_miss_rate", "p99_us")
 #: Which sections each part fills.
 PART_SECTIONS = {
@@ -345,9 +353,9 @@ def _hostile_table(r: dict[str, Any]) -> list[str]:
         f"{h.get('estop_trials')} e-stops each; goals: miss rate within 1.5x of idle, no trip, "
         "e-stop p99 within two periods + 1 ms, loop process at most 100 MiB)",
         "",
-        "| load | lateness p99 [us] | miss rate | vs idle | trips | e-stop p50 / p99 [ms] "
-        "| RSS loop / service [MiB] |",
-        "|---|---|---|---|---|---|---|",
+        "| load | lateness p99 [us] | miss rate | vs idle | trips | e-stop API p50 / p99 [ms] "
+        "| e-stop datagram p50 / p99 [ms] | RSS loop / service [MiB] |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for name, row in (h.get("rows") or {}).items():
         ratio = row.get("miss_rate_vs_idle")
@@ -355,6 +363,7 @@ def _hostile_table(r: dict[str, Any]) -> list[str]:
             f"| {name} | {_f(row.get('lateness_p99_us'))} | {_pct(row.get('miss_rate'))} | "
             f"{'-' if ratio is None else _f(ratio, 2)} | {row.get('trips')} | "
             f"{_f(row.get('estop_p50_ms'), 2)} / {_f(row.get('estop_p99_ms'), 2)} | "
+            f"{_f(row.get('estop_datagram_p50_ms'), 2)} / {_f(row.get('estop_datagram_p99_ms'), 2)} | "
             f"{_f(row.get('rss_loop_mib'))} / {_f(row.get('rss_service_mib'))} |"
         )
     return out

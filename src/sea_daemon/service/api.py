@@ -67,6 +67,8 @@ LINES_PER_TURN = 32
 #: Telemetry is dropped (and counted) once this much output waits for a client to read it.
 TELEMETRY_BACKLOG_MAX = 64 << 10
 TELEMETRY_BATCH_MAX = 2000
+#: The processes' resident memory in `status` is at most this old [s] (two /proc reads).
+PROCESSES_MAX_AGE_S = 0.5
 #: Loop timing percentiles in `status` are at most this old [s] (see `_loop_dists`).
 LOOP_STATS_MAX_AGE_S = 0.5
 #: A request the loop has not served in this long is answered with a timeout error [s].
@@ -594,9 +596,8 @@ class ApiServer:
             waiting = self.link.refresh()
             if waiting is None:
                 return self.status()
-            raise _Later(
-                Pending(None, time.monotonic() + ENGINE_REPLY_TIMEOUT_S, waiting, lambda _: self.status())
-            )
+            later = Pending(None, time.monotonic() + ENGINE_REPLY_TIMEOUT_S, waiting, lambda _: self.status())
+            raise _Later(later)
         if op in ("enable", "disable", "estop", "clear", "stop_profile"):
             return self._loop(op)
         if op == "set_torque":
@@ -941,8 +942,17 @@ class ApiServer:
             out["telemetry"] = dict(zip(FIELDS, latest, strict=True))
         return out
 
+    _procs: tuple[float, dict[str, Any]] | None = None
+
     def processes(self) -> dict[str, Any]:
-        """Each process of the daemon: pid, resident memory, alive."""
+        """Each process of the daemon: pid, resident memory, alive (at most PROCESSES_MAX_AGE_S
+        old; a loop that dies closes the link at once, which status shows as `service` news)."""
+        now = time.monotonic()
+        if self._procs is None or now - self._procs[0] > PROCESSES_MAX_AGE_S:
+            self._procs = (now, self._read_processes())
+        return self._procs[1]
+
+    def _read_processes(self) -> dict[str, Any]:
         loop_pid = int(self.link.info.get("pid", 0))
         own = os.getpid()
         out = {"service": _process(own)}

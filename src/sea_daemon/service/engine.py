@@ -488,13 +488,14 @@ class Engine:
         self.manual_until = -math.inf
         self.manual_torque = 0.0
 
-    def _enter_safe_state(self, now: float, why: str) -> None:
-        """Zero torque, drop any profile or manual command, disable the drive."""
+    def _enter_safe_state(self, now: float, why: str, level: int = logging.ERROR) -> None:
+        """Zero torque, drop any profile or manual command, disable the drive (logged at `level`:
+        an error for a trip or a loss, information for a disable someone asked for)."""
         self._drop_commands(now)
         self.damping = False
         if self.actuator.state in (Lifecycle.ACTIVE, Lifecycle.ACTIVATING):
             self.actuator.deactivate(why)
-            log.error("safe state: %s", why)
+            log.log(level, "safe state: %s", why)
             self._event(now, why, logging.DEBUG)
 
     def _end_profile(self, now: float, how: str) -> None:
@@ -525,7 +526,7 @@ class Engine:
 
     def do_disable(self, now: float) -> str:
         """Zero torque and disable the drive."""
-        self._enter_safe_state(now, "disabled by request")
+        self._enter_safe_state(now, "disabled by request", logging.INFO)
         return "disabled"
 
     def do_estop(self, now: float) -> str:
@@ -559,7 +560,7 @@ class Engine:
             self.safety = cleared
         if self.damping:
             # braking ends with the trip; the drive is disabled and must be enabled again
-            self._enter_safe_state(now, "trip cleared: damping ends, the drive is disabled")
+            self._enter_safe_state(now, "trip cleared: damping ends, the drive is disabled", logging.INFO)
         if self.actuator.state is Lifecycle.ERROR:
             self.actuator.configure(now)
         self.trip_detail = ""

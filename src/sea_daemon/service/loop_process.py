@@ -31,6 +31,7 @@ import logging
 import math
 import os
 import pickle
+import select
 import signal
 import socket
 import sys
@@ -109,6 +110,12 @@ class LoopHost:
         self.external_stop: threading.Event | None = None  # a signal or the thread's owner
         self._stop_in = -1
         self._inbox = bytearray(MESSAGE_MAX_BYTES)  # recv(n) would allocate n bytes per call
+        self._poller = select.poll()
+        self._poller.register(sock, select.POLLIN | select.POLLHUP)
+        self._estop_fd = -1
+        if estop_sock is not None:
+            self._estop_fd = estop_sock.fileno()
+            self._poller.register(estop_sock, select.POLLIN)
         self._events_sent = engine.event_count
         self._profiles_sent = engine.profiles_done
 
@@ -119,10 +126,13 @@ class LoopHost:
         e, stats = self.engine, self.stats
         if self.last_heard == -math.inf:
             self.last_heard = now
-        if self.estop_sock is not None:
-            self._poll_estop(now)
-        if not self.service_dead:
-            self._poll_commands(now)
+        # one poll(0) for both inputs: the usual cycle has neither, and a failed non-blocking
+        # recv costs an exception each (1.5-2 us apiece here)
+        for fd, _ in self._poller.poll(0):
+            if fd == self._estop_fd:
+                self._poll_estop(now)
+            elif not self.service_dead:
+                self._poll_commands(now)
         self._watch_service(now)
         e.lateness = stats.last_lateness
         e.work = stats.last_work
@@ -167,6 +177,7 @@ class LoopHost:
                 return
             if not size:
                 self._lose_service(now, "the service process closed its channel (it died)", dead=True)
+                self._poller.unregister(self.sock)
                 return
             if self.service_lost and not self.service_dead:
                 self.engine._event(now, "service process answers again (the actuator stays as it is)")
