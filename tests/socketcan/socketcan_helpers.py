@@ -322,6 +322,8 @@ def time_scaled(s: float) -> dict[str, Any]:
         "limits.sample_age_max": lim.sample_age_max * s,
         "drive.watchdog_ms": min(255, round(base.drive.watchdog_ms * s)),
         "drive.enable_timeout": base.drive.enable_timeout * s,
+        # the emulated service process answers 20x slower too: its silence is judged likewise
+        "loop.service_timeout_s": min(60.0, base.loop.service_timeout_s * s),
     }
 
 

@@ -176,7 +176,7 @@ def test_sigkill_daemon_drive_zeroes_torque_within_watchdog(bench: Bench, tmp_pa
             log_before = len(sim.log_text())
             with candump(bench.channel, tmp_path / "kill.log", "102:7FF,080:7FF,701:7FF,282:7FF") as frames:
                 with d.client() as c:
-                    c.enable()
+                    c.enable(wait=10.0 * SLOW)  # a torque is refused until the handshake ends
                     c.set_torque(TARGET, 60.0)
                     st = wait_for(partial(_commanding, c, TARGET), 20 * SLOW, "torque", (d.proc, sim))
                 if st["trip"] is not None or st["lifecycle"] != "active":
