@@ -33,13 +33,13 @@ def _load_cfg(args: argparse.Namespace, overrides: dict[str, Any] | None = None)
     return load_config(path, overrides)
 
 
-def _client(args: argparse.Namespace) -> Any:
+def _client(args: argparse.Namespace, timeout: float = 5.0) -> Any:
     from sea_daemon.client import Client
 
     tcp = getattr(args, "tcp", None)
     if tcp:
-        return Client(tcp_port=tcp)  # the token comes from $SEA_API_TOKEN, never from argv
-    return Client(args.socket)
+        return Client(tcp_port=tcp, timeout=timeout)  # the token from $SEA_API_TOKEN, never argv
+    return Client(args.socket, timeout=timeout)
 
 
 def _print(args: argparse.Namespace, result: Any, text: str | None = None) -> None:
@@ -170,7 +170,8 @@ def cmd_estop(args: argparse.Namespace) -> int:
     if not getattr(args, "tcp", None):
         direct = send_estop_datagram(args.socket or os.environ.get("SEA_SOCKET") or default_socket_path())
     try:
-        with _client(args) as c:
+        # the datagram got through: the API's word is only a confirmation, not worth a long wait
+        with _client(args, timeout=1.0 if direct else 5.0) as c:
             result = c.call("estop")
     except (DaemonNotRunning, ApiError) as exc:
         if not direct:

@@ -345,3 +345,32 @@ def test_a_stalled_service_is_a_loss_the_loop_acts_on(tmp_path: Path) -> None:
         c.close()
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=20)
+
+
+def test_sea_estop_reaches_the_loop_while_the_service_is_stopped(tmp_path: Path) -> None:
+    proc, c = _cli_daemon(tmp_path, {"loop.service_timeout_s": 30.0})  # no loss rule in the way
+    sock = str(tmp_path / "s")
+    try:
+        c.set_torque(1.0, 30.0)
+        os.kill(proc.pid, signal.SIGSTOP)  # the service answers nobody now
+        try:
+            t0 = time.monotonic()
+            cli = subprocess.run(
+                [sys.executable, "-m", "sea_daemon.cli", "estop", "--json", "--socket", sock],
+                capture_output=True,
+                text=True,
+                timeout=60,
+            )
+            print(
+                f"sea estop with the service stopped: exit {cli.returncode} in {time.monotonic() - t0:.1f} s"
+            )
+        finally:
+            os.kill(proc.pid, signal.SIGCONT)
+        assert cli.returncode == 0, cli.stdout + cli.stderr
+        assert '"direct": true' in cli.stdout
+        st = wait(lambda: (s := c.status())["trip"] == "ESTOP" and s, 5.0)
+        assert st["lifecycle"] != "active" and st["service"]["estops_received"] >= 1
+    finally:
+        c.close()
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=20)

@@ -206,9 +206,9 @@ def _stop(procs: list[subprocess.Popen[bytes]]) -> None:
 
 
 def _estop_latency(daemon: Daemon, activate: bool = True, datagram: bool = False) -> float | None:
-    """ms from sending `estop` on the API (or, `datagram`, to the loop's e-stop socket, as
-    `sea estop` also does) to the end of the cycle that latched it (the cycle that sends the
-    ESTOP frame and the disable), read from the loop's own telemetry."""
+    """ms from `estop` sent on the API (or, `datagram`, to the loop's e-stop socket, as `sea
+    estop` also does) to the end of the cycle that latched it (the cycle that sends the ESTOP
+    frame and the disable), read from the loop's own telemetry."""
     link = daemon.link
     assert link is not None and daemon.api is not None
     if activate:
@@ -218,11 +218,13 @@ def _estop_latency(daemon: Daemon, activate: bool = True, datagram: bool = False
     s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     try:
         s.connect(daemon.api.path)
-        t0 = time.monotonic()
         if datagram:
             send_estop_datagram(daemon.api.path)
         else:
             s.sendall(b'{"v": 1, "id": 1, "op": "estop"}\n')
+        # from the request sent (the send returned): how long this client waited for a CPU
+        # before it could send is the client's own scheduling, not the e-stop path's
+        t0 = time.monotonic()
         deadline = t0 + 2.0
         i_trip, i_t = FIELD_INDEX["trip"], FIELD_INDEX["t"]
         i_late, i_work = FIELD_INDEX["lateness_us"], FIELD_INDEX["work_us"]

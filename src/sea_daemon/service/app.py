@@ -54,8 +54,9 @@ CONFIGURE_WAIT_S = 10.0
 #: The loop's start: imports, bus, and its real-time set-up (mlockall can take seconds under TCG).
 LOOP_START_WAIT_S = 60.0
 LOOP_STOP_WAIT_S = 3.0
-#: The loop process's environment on top of ours: numpy's BLAS starts no thread pool there (each
-#: thread's stack and buffers would be locked by mlockall: 185 -> see the README), one malloc arena.
+#: The loop process's environment on top of ours: one malloc arena, and should anything import
+#: numpy there after all, no BLAS thread pool (mlockall locks every thread's stack and buffers:
+#: the loop process was 185 MiB resident with numpy's pool, 58 MiB without numpy).
 LOOP_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MALLOC_ARENA_MAX": "1"}
 #: The command channel's socket buffers (a profile's plan is a few KiB; answers are small).
 CHANNEL_BUFFER_BYTES = 1 << 20
