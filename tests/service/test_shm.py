@@ -4,6 +4,7 @@ overwritten record is never returned, and the CAN ring gives the recorder its en
 from __future__ import annotations
 
 import mmap
+import sys
 
 import can
 
@@ -82,3 +83,15 @@ def test_the_can_ring_gives_recorder_entries() -> None:
         (1.25, True, [(0x181, b"\x01\x02\x03", False, False, False, 3, 12.5)]),
         (1.25, False, [(0x201, b"\xaa" * 8)]),
     ]
+
+
+def test_the_count_is_one_native_word_and_a_cursor_never_goes_back() -> None:
+    buf = mmap.mmap(-1, ring_bytes(TELEMETRY_FORMAT, 8))
+    dut = ShmRing(buf, 0, TELEMETRY_FORMAT, 8, create=True)
+    for i in range(3):
+        dut.push(_record(i))
+    assert int.from_bytes(buf[24:32], sys.byteorder) == 3  # a whole word, the host's byte order
+    cur = dut.cursor(from_now=False)
+    assert len(cur.read()) == 3
+    buf[24:32] = (1).to_bytes(8, sys.byteorder)  # a count seen going back (a torn read)
+    assert cur.read() == [] and cur.position == 3  # nothing read twice

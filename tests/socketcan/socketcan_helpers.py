@@ -324,6 +324,11 @@ def time_scaled(s: float) -> dict[str, Any]:
         "drive.enable_timeout": base.drive.enable_timeout * s,
         # the emulated service process answers 20x slower too: its silence is judged likewise
         "loop.service_timeout_s": min(60.0, base.loop.service_timeout_s * s),
+        # the loop as a thread of the service (the same run_loop, link and shared rings): one
+        # emulated interpreter fewer competing for the guest's two vCPUs, whose stalls otherwise
+        # let the simulated drive's 255 ms watchdog expire (2 of 18 tests in one run). The loop
+        # in its own process is tested on the host over sea_pipe (tests/service/test_loop_process.py)
+        "loop.process": False,
     }
 
 

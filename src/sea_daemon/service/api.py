@@ -81,6 +81,8 @@ RESERVED_SLOTS = 8
 LIMITED_OPS = frozenset({"ping", "status", "estop"})
 #: Telemetry is sent to a subscriber at most this often [s]: batches, not a line per sample.
 TELEMETRY_PUSH_S = 0.01
+#: A turn with no subscriber waits this long at most for a socket [s] (under HEARTBEAT_S).
+IDLE_WAIT_S = 0.05
 #: Cycles of loop timing kept for the percentiles in `status`.
 TIMING_WINDOW = 65_536
 LIFECYCLES = list(LIFECYCLE_INDEX)
@@ -326,7 +328,7 @@ class ApiServer:
 
     def _turn(self, busy: list[Client]) -> list[Client]:
         """One turn: socket events, left-over lines, answers from the loop, telemetry."""
-        events = self.selector.select(timeout=0.0 if busy else 0.01)
+        events = self.selector.select(timeout=0.0 if busy else self._idle_wait())
         # an e-stop is answered before any other client's work of this turn
         events.sort(key=lambda ev: not _asks_estop(ev[0].data))
         for key, mask in events:
@@ -359,6 +361,12 @@ class ApiServer:
         if self.recorder is not None and self._stopping is None:
             self._maybe_stop_profile_recording()
         return busy
+
+    def _idle_wait(self) -> float:
+        """How long a turn may wait for a socket: short while telemetry flows to a subscriber,
+        longer otherwise (the loop's answers and every client wake the selector themselves;
+        this only paces heartbeats and timeouts, and an idle service costs little CPU)."""
+        return TELEMETRY_PUSH_S if any(c.cursor for c in self.clients.values()) else IDLE_WAIT_S
 
     def _accept(self, listener: socket.socket, transport: str) -> None:
         try:

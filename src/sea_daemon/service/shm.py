@@ -22,7 +22,10 @@ from typing import Any
 from sea_daemon.service.telemetry import FIELDS, Cursor
 
 HEADER = struct.Struct("<QQQQ")  # magic, size, record bytes, write count
-_COUNT = struct.Struct("<Q")
+#: The write count in native format ("@", memcpy of one 8-byte word, 8-byte aligned here): one
+#: store and one load. A "<Q" is packed byte by byte, so a reader could see half an update (under
+#: QEMU's emulation it did: a count that went back made a reader read 1,225 records twice).
+_COUNT = struct.Struct("@Q")
 HEADER_BYTES = 64
 COUNT_OFFSET = 24
 MAGIC = 0x5345_4152_494E_4731  # "SEARING1"
@@ -60,6 +63,8 @@ class ShmRing:
     __slots__ = ("_buf", "_pack", "_record", "_records_at", "_stride", "_written", "offset", "size")
 
     def __init__(self, buf: Any, offset: int, record_format: str, size: int, create: bool) -> None:
+        if (offset + COUNT_OFFSET) % 8:
+            raise ValueError(f"shared ring at {offset}: its count must be 8-byte aligned")
         self._buf = buf
         self.offset = offset
         self._record = struct.Struct("<Q" + record_format + "Q")

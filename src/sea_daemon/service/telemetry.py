@@ -104,6 +104,8 @@ class Cursor:
         """Every record written since the last read (at most `max_records`)."""
         ring = self.ring
         end = ring.count
+        if end <= self.position:
+            return []  # nothing new (and a cursor never goes back, whatever it is told)
         oldest = end - ring.size + 1  # the slot being written may be the oldest: skip it
         if self.position < oldest:
             self.lost += oldest - self.position
