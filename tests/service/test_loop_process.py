@@ -47,6 +47,14 @@ def wait(cond: Callable[[], Any], timeout: float = 10.0) -> Any:
     raise AssertionError("condition not met in time")
 
 
+def cleared(c: Client) -> bool:
+    """One `clear`: True once the trip is gone (refused while its condition lasts: try again)."""
+    try:
+        return bool(c.call("clear") == "cleared")
+    except ApiError:
+        return False
+
+
 @pytest.fixture(scope="module")
 def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Daemon]:
     tmp = tmp_path_factory.mktemp("loopproc")
@@ -70,7 +78,7 @@ def client(daemon: Daemon) -> Iterator[Client]:
         if st["profile"]:
             c.call("stop_profile")
         if st["trip"]:
-            wait(lambda: c.call("clear") == "cleared", 5.0)
+            wait(lambda: cleared(c), 5.0)
         if c.status()["lifecycle"] != "active":
             c.enable(wait=3.0)
         yield c
@@ -215,7 +223,7 @@ def test_case5_no_command_survives_a_trip(daemon: Daemon, client: Client) -> Non
     )
     assert cli.returncode == 1, cli.stdout + cli.stderr
     assert "latched" in cli.stderr + cli.stdout
-    wait(lambda: client.call("clear") == "cleared", 5.0)
+    wait(lambda: cleared(client), 5.0)
     with pytest.raises(ApiError, match="enable it first"):
         client.set_torque(3.0, 30.0)
     client.enable(wait=3.0)

@@ -160,7 +160,7 @@ def _summary_table(r: CalibrationResult) -> Table:
 
 def run_command(args: argparse.Namespace) -> int:
     """Run `sea calibrate` with parsed `args`; returns the exit code."""
-    from sea_daemon.service.app import codec_for
+    from sea_daemon.service.loop_process import codec_for
 
     console = Console(stderr=True)
     out = Console()

@@ -38,12 +38,11 @@ from sea_daemon.config import Config, to_mapping
 from sea_daemon.control.law import make_law
 from sea_daemon.devices.actuator import Lifecycle
 from sea_daemon.errors import DeviceError, SeaError
-from sea_daemon.protocol.codec import Codec, load_codec
 from sea_daemon.runtime.loop import FixedRateLoop
 from sea_daemon.service.api import ApiServer
 from sea_daemon.service.engine import Engine, law_params
 from sea_daemon.service.link import LoopFailed, LoopLink
-from sea_daemon.service.loop_process import LoopSetup, run_loop
+from sea_daemon.service.loop_process import LoopSetup, codec_for, run_loop
 from sea_daemon.service.shm import layout, make_buffer
 from sea_daemon.service.sockpath import ESTOP_SUFFIX, claim_socket_path, default_socket_path
 
@@ -67,19 +66,6 @@ PR_SET_PDEATHSIG = 1
 #: The simulator process polls from this long before the loop's next frame is due [us]: a
 #: sleeping receiver made each send wake its CPU (20 us of the loop's cycle, sim.runner).
 SIM_ANTICIPATE_US = 150.0
-
-
-def codec_for(cfg: Config) -> Codec:
-    """The DBC codec with this config's node ids."""
-    ids = cfg.bus.node_ids
-    return load_codec(
-        node_ids={
-            "HOST": ids.host,
-            "DRIVE": ids.drive,
-            "SPRING": ids.spring,
-            "TSENSOR": ids.tsensor,
-        }
-    )
 
 
 def sd_notify(state: str) -> bool:

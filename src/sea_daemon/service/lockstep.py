@@ -24,10 +24,10 @@ from sea_daemon.config import Config
 from sea_daemon.devices.actuator import Lifecycle
 from sea_daemon.errors import DeviceError
 from sea_daemon.profiles import Profile
-from sea_daemon.protocol.codec import Codec, load_codec
 from sea_daemon.runtime.clock import SimClock
 from sea_daemon.runtime.loop import LoopStats
 from sea_daemon.service.engine import Engine
+from sea_daemon.service.loop_process import codec_for
 from sea_daemon.service.telemetry import FIELDS, Cursor
 from sea_daemon.sim.bench import SimulatedSea
 from sea_daemon.sim.faults import FaultPlan
@@ -38,18 +38,6 @@ if TYPE_CHECKING:
     from sea_daemon.service.loop_process import LoopHost
 
 _channels = itertools.count()
-
-
-def _codec_for(cfg: Config) -> Codec:
-    ids = cfg.bus.node_ids
-    return load_codec(
-        node_ids={
-            "HOST": ids.host,
-            "DRIVE": ids.drive,
-            "SPRING": ids.spring,
-            "TSENSOR": ids.tsensor,
-        }
-    )
 
 
 class Lockstep:
@@ -65,7 +53,7 @@ class Lockstep:
         self.cfg = cfg
         self.clock = SimClock()
         self.channel = channel or f"sea-lockstep-{os.getpid()}-{next(_channels)}"
-        self.codec = _codec_for(cfg)
+        self.codec = codec_for(cfg)
         self.host_bus = CanBus("loopback", self.channel, raw=LoopbackBus(self.channel))
         self.sim_bus = LoopbackBus(self.channel)
         self.engine = Engine(cfg, self.codec, self.host_bus, rate_hz)

@@ -44,7 +44,7 @@ from sea_daemon.canbus import CanBus
 from sea_daemon.config import Config
 from sea_daemon.control.law import LawCoeffs
 from sea_daemon.devices.actuator import Lifecycle
-from sea_daemon.protocol.codec import load_codec
+from sea_daemon.protocol.codec import Codec, load_codec
 from sea_daemon.protocol.messages import DriveState
 from sea_daemon.runtime.clock import MonotonicClock
 from sea_daemon.runtime.loop import FixedRateLoop, LoopStats
@@ -348,6 +348,14 @@ def _enum_name(enum: Any, value: int) -> str:
         return str(value)
 
 
+def codec_for(cfg: Config) -> Codec:
+    """The DBC codec with this config's node ids."""
+    ids = cfg.bus.node_ids
+    return load_codec(
+        node_ids={"HOST": ids.host, "DRIVE": ids.drive, "SPRING": ids.spring, "TSENSOR": ids.tsensor}
+    )
+
+
 def run_loop(
     setup: LoopSetup,
     sock: socket.socket,
@@ -358,10 +366,7 @@ def run_loop(
     """Open the bus, build the engine on the shared rings, answer `ready`, run until stopped
     (`on_engine` sees the engine: thread mode, for tests that look inside)."""
     cfg = setup.cfg
-    ids = cfg.bus.node_ids
-    codec = load_codec(
-        node_ids={"HOST": ids.host, "DRIVE": ids.drive, "SPRING": ids.spring, "TSENSOR": ids.tsensor}
-    )
+    codec = codec_for(cfg)
     _, tel_at, can_at = layout(cfg.loop.telemetry_ring)  # the service made the rings' headers
     telemetry = ShmRing(shared, tel_at, TELEMETRY_FORMAT, cfg.loop.telemetry_ring, create=False)
     can_ring = ShmCanRing(shared, can_at, CAN_RING_FRAMES, create=False)
