@@ -110,6 +110,13 @@ class RealtimeConfig:
         lo=-1,
         hi=100_000,
     )
+    idle_poll: Literal["auto", "on", "off"] = spec(
+        "auto",
+        "a SCHED_IDLE busy loop on the loop's CPU, so that CPU never halts between cycles "
+        "(a halted vCPU hands its core to the host's other guests and the next cycle finds cold "
+        "caches); auto: on when the CPU-latency request is 0 but the kernel has no cpuidle "
+        "driver to honour it (these VMs)",
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -518,6 +525,7 @@ SHARED_MACHINE_OVERRIDES: dict[str, Any] = {
     "loop.realtime.sched_fifo_priority": 0,
     "loop.realtime.mlockall": False,
     "loop.realtime.cpu_dma_latency_us": -1,  # idle CPUs polling is not for a shared machine
+    "loop.realtime.idle_poll": "off",
 }
 
 

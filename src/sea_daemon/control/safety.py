@@ -150,9 +150,8 @@ def active_condition(lim: SafetyLimits, s: SafetyState, x: SafetyInputs) -> Trip
     for age, amax in zip(x.ages, lim.age_max, strict=False):
         if age > amax:  # nan (absent) compares False; inf (never) trips
             return TripReason.SAMPLE_STALE
-    for n in s.seq_same:
-        if n >= lim.seq_stuck_cycles:
-            return TripReason.SEQUENCE_STUCK
+    if s.seq_same and max(s.seq_same) >= lim.seq_stuck_cycles:
+        return TripReason.SEQUENCE_STUCK
     if s.overruns >= lim.overrun_max:
         return TripReason.LOOP_OVERRUNS
     if abs(cmd) > lim.tau_cmd_max:
@@ -179,20 +178,23 @@ def active_condition(lim: SafetyLimits, s: SafetyState, x: SafetyInputs) -> Trip
 
 
 def _update_counters(lim: SafetyLimits, s: SafetyState, x: SafetyInputs) -> SafetyState:
+    """The persistence counters after this cycle's facts (a list comprehension and plain
+    locals: this runs every cycle, and a generator per tuple cost as much as every check)."""
     seqs = x.seqs
-    if len(s.seq_last) != len(seqs):
-        last: tuple[int, ...] = (-1,) * len(seqs)
-        same: tuple[int, ...] = (0,) * len(seqs)
-    else:
-        last, same = s.seq_last, s.seq_same
-    new_same = tuple(n + 1 if q == p else 0 for q, p, n in zip(seqs, last, same, strict=True))
+    last = s.seq_last
+    if len(last) == len(seqs):
+        new_same = tuple([n + 1 if q == p else 0 for q, p, n in zip(seqs, last, s.seq_same)])
+    else:  # the sources changed (a torque sensor appeared): every counter starts again
+        new_same = tuple([1 if q == -1 else 0 for q in seqs])
     sensor = x.tau_sensor
-    present = sensor == sensor
-    dfm_bad = s.dfm_bad + 1 if present and not abs(x.tau_dfm - sensor) <= lim.dfm_sensor_max else 0
-    est_bad = s.est_bad + 1 if present and not abs(x.tau_hat - sensor) <= lim.estimate_sensor_max else 0
+    if sensor == sensor:  # present (nan: no sensor, the disagreement counters stay at zero)
+        dfm_bad = s.dfm_bad + 1 if not abs(x.tau_dfm - sensor) <= lim.dfm_sensor_max else 0
+        est_bad = s.est_bad + 1 if not abs(x.tau_hat - sensor) <= lim.estimate_sensor_max else 0
+    else:
+        dfm_bad = est_bad = 0
     return SafetyState(
         s.latched,
-        tuple(seqs),
+        seqs if type(seqs) is tuple else tuple(seqs),
         new_same,
         s.overruns + 1 if x.overrun else 0,
         s.sat_cycles + 1 if x.saturated else 0,
