@@ -183,7 +183,7 @@ def _update_counters(lim: SafetyLimits, s: SafetyState, x: SafetyInputs) -> Safe
     seqs = x.seqs
     last = s.seq_last
     if len(last) == len(seqs):
-        new_same = tuple([n + 1 if q == p else 0 for q, p, n in zip(seqs, last, s.seq_same)])
+        new_same = tuple([n + 1 if q == p else 0 for q, p, n in zip(seqs, last, s.seq_same, strict=True)])
     else:  # the sources changed (a torque sensor appeared): every counter starts again
         new_same = tuple([1 if q == -1 else 0 for q in seqs])
     sensor = x.tau_sensor

@@ -216,9 +216,7 @@ def apply_realtime(cfg: RealtimeConfig, thread_level: bool = True) -> RealtimeRe
     # a thread that wants the GIL waits at most this long for a busy one to yield it
     sys.setswitchinterval(2e-4)
     steps["switch_interval"] = "200us"
-    failed = [
-        k for k, v in steps.items() if v not in ("ok", "off", "200us") and not v.startswith("cpu ")
-    ]
+    failed = [k for k, v in steps.items() if v not in ("ok", "off", "200us") and not v.startswith("cpu ")]
     if failed:
         log.warning("real-time set-up incomplete (%s): running soft real-time", report.summary())
     else:
