@@ -28,6 +28,7 @@ from sea_daemon.control.filters import (
     q_motor_inverse,
 )
 from sea_daemon.control.model import SeaModel
+from sea_daemon.control.records import fast_new
 
 __all__ = [
     "DfmCorrection",
@@ -189,7 +190,7 @@ def tfob_step(
     q_dfm = q.b0 * tau_dfm + q.b1 * s.dfm_prev - q.a1 * s.q_dfm_prev
     mdob = q_tau - q_om
     return (
-        TfobState(tau_m, q_tau, omega_m, q_om, tau_dfm, q_dfm),
+        fast_new(TfobState, (tau_m, q_tau, omega_m, q_om, tau_dfm, q_dfm)),
         mdob,
         mdob + tau_dfm - q_dfm,
     )

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import TYPE_CHECKING, NamedTuple
 
+from sea_daemon.control.records import fast_new
+
 if TYPE_CHECKING:
     pass
 
@@ -185,4 +187,4 @@ def velocity_step(c: VelocityCoeffs, s: VelocityState, t: float, theta: float) -
     raw = (theta - s.theta_prev) / h
     lp = c.lp
     omega = raw if lp is None else lp.b0 * raw + lp.b1 * s.raw_prev - lp.a1 * s.omega_prev
-    return omega, VelocityState(theta, t, raw, omega)
+    return omega, fast_new(VelocityState, (theta, t, raw, omega))

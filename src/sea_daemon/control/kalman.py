@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
 from sea_daemon.control.model import SeaModel, motor_encoder_step, spring_encoder_step
+from sea_daemon.control.records import fast_new
 
 if TYPE_CHECKING:
     import numpy as np
@@ -204,9 +205,12 @@ def kalman_step(c: KalmanCoeffs, s: KalmanState, tau_m: float, theta_m: float, t
     d = s.offset
     i0 = theta_m - th_p
     i1 = tau_dfm - tau - d
-    return KalmanState(
-        th_p + c.k00 * i0 + c.k01 * i1,
-        w_p + c.k10 * i0 + c.k11 * i1,
-        tau + c.k20 * i0 + c.k21 * i1,
-        d + c.k30 * i0 + c.k31 * i1,
+    return fast_new(
+        KalmanState,
+        (
+            th_p + c.k00 * i0 + c.k01 * i1,
+            w_p + c.k10 * i0 + c.k11 * i1,
+            tau + c.k20 * i0 + c.k21 * i1,
+            d + c.k30 * i0 + c.k31 * i1,
+        ),
     )

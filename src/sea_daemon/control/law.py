@@ -62,6 +62,7 @@ from sea_daemon.control.kalman import (
 )
 from sea_daemon.control.model import PAPER_MODEL, SeaModel
 from sea_daemon.control.pd import PdCoeffs, PdParams, PdState, pd_coeffs, pd_init, pd_step
+from sea_daemon.control.records import fast_new
 
 __all__ = [
     "Estimator",
@@ -297,8 +298,8 @@ def law_step(c: LawCoeffs, s: LawState, inp: LawInputs) -> tuple[LawState, LawOu
     else:  # the velocity's low-pass F, matched on the torque and DFM paths: Q becomes Q F
         tau_f = lp.b0 * produced + lp.b1 * pre_tau.u_prev - lp.a1 * pre_tau.y_prev
         dfm_f = lp.b0 * tau_dfm + lp.b1 * pre_dfm.u_prev - lp.a1 * pre_dfm.y_prev
-        pre_tau = FilterState(produced, tau_f)
-        pre_dfm = FilterState(tau_dfm, dfm_f)
+        pre_tau = fast_new(FilterState, (produced, tau_f))
+        pre_dfm = fast_new(FilterState, (tau_dfm, dfm_f))
         obs, mdob, tfob = tfob_step(c.obs, s.obs, tau_f, omega, dfm_f)
         tfob += tau_dfm - dfm_f  # TFOB = Q F (tau_m - (J s + B) omega) + (1 - Q F) DFM
     kf = kalman_step(c.kf, s.kf, produced, theta_m, tau_dfm)
@@ -358,6 +359,10 @@ def law_step(c: LawCoeffs, s: LawState, inp: LawInputs) -> tuple[LawState, LawOu
         slew = True
         flags |= _SLEW
     return (
-        LawState(vel, obs, kf, ps, u, applied, pre_tau, pre_dfm, transfer, c.config_id, est, slew),
-        LawOutput(u, tau_hat, tau_dfm, mdob, tfob, tau_kf, kf.offset, tau_sensor, omega, est, flags),
+        fast_new(
+            LawState, (vel, obs, kf, ps, u, applied, pre_tau, pre_dfm, transfer, c.config_id, est, slew)
+        ),
+        fast_new(
+            LawOutput, (u, tau_hat, tau_dfm, mdob, tfob, tau_kf, kf.offset, tau_sensor, omega, est, flags)
+        ),
     )

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from sea_daemon.control.model import PAPER_KD, PAPER_KP
+from sea_daemon.control.records import fast_new
 
 __all__ = ["PdCoeffs", "PdParams", "PdState", "pd_coeffs", "pd_init", "pd_step"]
 
@@ -122,4 +123,4 @@ def pd_step(
         i_new = i + c.ki_dt * e
         lim = c.i_limit
         i = lim if i_new > lim else (-lim if i_new < -lim else i_new)
-    return PdState(x, d, i), u, sat
+    return fast_new(PdState, (x, d, i)), u, sat

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import NamedTuple
 
+from sea_daemon.control.records import fast_new
+
 __all__ = [
     "SafetyInputs",
     "SafetyLimits",
@@ -192,14 +194,17 @@ def _update_counters(lim: SafetyLimits, s: SafetyState, x: SafetyInputs) -> Safe
         est_bad = s.est_bad + 1 if not abs(x.tau_hat - sensor) <= lim.estimate_sensor_max else 0
     else:
         dfm_bad = est_bad = 0
-    return SafetyState(
-        s.latched,
-        seqs if type(seqs) is tuple else tuple(seqs),
-        new_same,
-        s.overruns + 1 if x.overrun else 0,
-        s.sat_cycles + 1 if x.saturated else 0,
-        dfm_bad,
-        est_bad,
+    return fast_new(
+        SafetyState,
+        (
+            s.latched,
+            seqs if type(seqs) is tuple else tuple(seqs),
+            new_same,
+            s.overruns + 1 if x.overrun else 0,
+            s.sat_cycles + 1 if x.saturated else 0,
+            dfm_bad,
+            est_bad,
+        ),
     )
 
 

@@ -24,11 +24,8 @@ from sea_daemon.protocol.messages import (
     DriveStatus,
     Estop,
     Heartbeat,
-    MotorFb,
     Node,
-    SpringFb,
     Sync,
-    TorqueFb,
     Version,
     VersionReq,
 )
@@ -49,6 +46,10 @@ class Lifecycle(Enum):
 
 #: Minimum protocol version the host accepts: same major, minor at least this.
 SUPPORTED_PROTOCOL = (1, 0)
+# the states the cycle compares against, as plain module names: an enum member looked up on its
+# class costs about 0.17 us in CPython 3.11, a dozen times per cycle
+_ACTIVE, _ACTIVATING, _CONFIGURING = Lifecycle.ACTIVE, Lifecycle.ACTIVATING, Lifecycle.CONFIGURING
+_ENABLED, _FAULT = int(DriveState.ENABLED), int(DriveState.FAULT)
 REQUIRED_BOARDS = (Node.DRIVE, Node.SPRING)
 CONFIGURE_TIMEOUT_S = 0.5
 
@@ -94,9 +95,10 @@ class Actuator:
         for fid in codec.known_ids():
             self._node_of_id[fid] = fid & 0xF
         self._handlers: dict[int, Callable[[Any, float], None]] = {
-            codec.frame_id_of("MOTOR_FB"): self._on_motor_fb,
-            codec.frame_id_of("SPRING_FB"): self._on_spring_fb,
-            codec.frame_id_of("TORQUE_FB"): self._on_torque_fb,
+            # the cyclic samples go straight to their board (one call less per frame)
+            codec.frame_id_of("MOTOR_FB"): self.drive.on_feedback,
+            codec.frame_id_of("SPRING_FB"): self.spring.on_sample,
+            codec.frame_id_of("TORQUE_FB"): self.tsensor.on_sample,
             codec.frame_id_of("DRIVE_STATUS"): self._on_status,
             codec.frame_id_of("ESTOP"): self._on_estop,
         }
@@ -147,15 +149,6 @@ class Actuator:
             node = fid & 0xF
             c.per_node[node] = c.per_node.get(node, 0) + 1
             handlers[fid](msg, now)
-
-    def _on_motor_fb(self, msg: MotorFb, now: float) -> None:
-        self.drive.on_feedback(msg, now)
-
-    def _on_spring_fb(self, msg: SpringFb, now: float) -> None:
-        self.spring.on_sample(msg, now)
-
-    def _on_torque_fb(self, msg: TorqueFb, now: float) -> None:
-        self.tsensor.on_sample(msg, now)
 
     def _on_status(self, msg: DriveStatus, now: float) -> None:
         previous = self.drive.drive_state
@@ -220,13 +213,14 @@ class Actuator:
 
     def step(self, now: float) -> None:
         """Advance the lifecycle state machine by one cycle."""
-        if self.state is Lifecycle.CONFIGURING:
+        state = self.state
+        if state is _CONFIGURING:
             self._step_configuring(now)
-        elif self.state is Lifecycle.ACTIVATING:
-            if self.drive.drive_state == DriveState.ENABLED:
+        elif state is _ACTIVATING:
+            if self.drive.drive_state == _ENABLED:
                 self.state = Lifecycle.ACTIVE
                 log.info("actuator: active")
-            elif self.drive.drive_state == DriveState.FAULT:
+            elif self.drive.drive_state == _FAULT:
                 self._fail(f"drive refused to enable: fault {self.drive.fault_code}")
                 self.state = Lifecycle.INACTIVE
             elif now > self._deadline:
@@ -236,7 +230,7 @@ class Actuator:
                 )
                 log.error("actuator: %s", self.error)
                 self.state = Lifecycle.INACTIVE
-        elif self.state is Lifecycle.ACTIVE and self.drive.drive_state != DriveState.ENABLED:
+        elif state is _ACTIVE and self.drive.drive_state != _ENABLED:
             self.error = f"drive left ENABLED: {_state_name(self.drive.drive_state)}"
             self.deactivate(self.error)
 
@@ -270,12 +264,14 @@ class Actuator:
     @property
     def enabled_request(self) -> bool:
         """Whether this cycle's command asks the drive to be enabled."""
-        return self.state in (Lifecycle.ACTIVATING, Lifecycle.ACTIVE)
+        state = self.state
+        return state is _ACTIVE or state is _ACTIVATING
 
     def outgoing(self, tau_m: float, clear_fault: bool = False) -> list[tuple[int, bytes]]:
         """This cycle's frames, built not sent: DRIVE_CMD then SYNC, plus any pending requests."""
-        enable = self.enabled_request
-        cmd = self.drive.command(tau_m if self.state is Lifecycle.ACTIVE else 0.0, enable, clear_fault)
+        state = self.state
+        enable = state is _ACTIVE or state is _ACTIVATING
+        cmd = self.drive.command(tau_m if state is _ACTIVE else 0.0, enable, clear_fault)
         self._sync_counter = (self._sync_counter + 1) & 0xFFFF
         frames = [self.codec.encode(cmd), self.codec.encode(Sync(self._sync_counter))]
         if self._pending:

@@ -25,6 +25,7 @@ from sea_daemon.protocol.messages import (
 
 SEQ_MODULO = 256
 NEVER = -math.inf
+_CURRENT = DriveMode.CURRENT  # a module name: an enum member looked up on its class is slow
 
 
 class SequenceTracker:
@@ -228,7 +229,7 @@ class MotorDrive:
         """Build (not send) the next command for OUTPUT-side motor torque `tau_m` [N m]."""
         self._cmd_seq = (self._cmd_seq + 1) % SEQ_MODULO
         tau_motor = tau_m / self.gear_ratio
-        if self.mode is DriveMode.CURRENT:
+        if self.mode is _CURRENT:
             return DriveCmd(
                 0.0,
                 tau_motor / self.torque_constant_motor,

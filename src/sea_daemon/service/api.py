@@ -28,6 +28,7 @@ import math
 import os
 import pwd
 import re
+import select
 import selectors
 import socket
 import struct
@@ -64,6 +65,8 @@ OUT_BACKPRESSURE = 256 << 10
 INBUF_MAX = 4 * 65_536
 #: Requests answered per client per server turn (fairness between clients).
 LINES_PER_TURN = 32
+#: Connections let in per listener event; the rest wait for the next turn.
+ACCEPTS_PER_TURN = 64
 #: Telemetry is dropped (and counted) once this much output waits for a client to read it.
 TELEMETRY_BACKLOG_MAX = 64 << 10
 TELEMETRY_BATCH_MAX = 2000
@@ -216,6 +219,7 @@ class ApiServer:
         os.set_blocking(self._wake_r, False)
         os.set_blocking(self._wake_w, False)
         self._woken = False
+        self._serving_estops = False  # inside _serve_estops (it is not re-entered)
         self.selector.register(self._wake_r, selectors.EVENT_READ, "wake")
         self.selector.register(link.sock, selectors.EVENT_READ, "link")
         # every telemetry record passes here once: subscribers, the profile metrics, loop timing
@@ -333,6 +337,7 @@ class ApiServer:
         events.sort(key=lambda ev: not _asks_estop(ev[0].data))
         for key, mask in events:
             self._give_way()
+            self._serve_estops()
             if key.data == "wake":
                 self._woken = False
                 with contextlib.suppress(BlockingIOError, OSError):
@@ -369,27 +374,40 @@ class ApiServer:
         return TELEMETRY_PUSH_S if any(c.cursor for c in self.clients.values()) else IDLE_WAIT_S
 
     def _accept(self, listener: socket.socket, transport: str) -> None:
-        try:
-            sock, addr = listener.accept()
-        except (BlockingIOError, InterruptedError):
-            return
+        """Let in every connection waiting (at most ACCEPTS_PER_TURN) and read what they sent
+        in this very turn, e-stops first: `sea estop` sends as soon as it is connected."""
+        fresh: list[Client] = []
+        for _ in range(ACCEPTS_PER_TURN):
+            try:
+                sock, addr = listener.accept()
+            except (BlockingIOError, InterruptedError):
+                break
+            client = self._admit(sock, addr, transport)
+            if client is not None:
+                fresh.append(client)
+        fresh.sort(key=lambda c: not _asks_estop(c))
+        for client in fresh:
+            if not client.closing:
+                self._read(client)
+
+    def _admit(self, sock: socket.socket, addr: Any, transport: str) -> Client | None:
+        """A client for a new connection, or None when it was refused (and closed)."""
         if transport == "unix":
             _, uid, gid = peer_credentials(sock)
             if not self._allowed(uid, gid):
                 log.warning("API: refused a client with uid %d gid %d", uid, gid)
                 self._refuse(sock, "forbidden", "peer credentials not allowed")
-                return
+                return None
             authed = True
         else:
             uid = -1
             if not ipaddress.ip_address(addr[0]).is_loopback:  # bound to loopback: belt and braces
                 self._refuse(sock, "forbidden", "TCP is for loopback clients only")
-                return
+                return None
             authed = False
-        api = self.cfg.api
-        full = len(self.clients) - self.limited_clients >= api.max_clients
-        mine = sum(1 for c in self.clients.values() if c.uid == uid and not c.limited)
-        limited = full or mine >= api.max_clients_per_uid
+        limited = self._over_caps(uid)
+        if limited and self._reap_hung_up():
+            limited = self._over_caps(uid)
         if limited and self.limited_clients >= RESERVED_SLOTS:
             oldest = next(c for c in self.clients.values() if c.limited)
             self._send(oldest, wire.encode_error(None, "busy", "evicted: a newer connection needs the slot"))
@@ -399,6 +417,47 @@ class ApiServer:
         self.limited_clients += limited
         self.clients[sock.fileno()] = client
         self.selector.register(sock, selectors.EVENT_READ, client)
+        return client
+
+    def _over_caps(self, uid: int) -> bool:
+        """Whether a new connection of `uid` is over `api.max_clients` or the per-uid cap."""
+        api = self.cfg.api
+        full = len(self.clients) - self.limited_clients >= api.max_clients
+        mine = sum(1 for c in self.clients.values() if c.uid == uid and not c.limited)
+        return full or mine >= api.max_clients_per_uid
+
+    def _reap_hung_up(self) -> int:
+        """Close the connections whose peer is gone but whose end this server has not read yet
+        (a process holding many connections was killed just before someone connects): one
+        `poll(0)`, only when a cap is reached. A half-closed peer (POLLRDHUP, still reading its
+        answers) is kept. Returns how many were closed."""
+        poller = select.poll()
+        for c in self.clients.values():
+            poller.register(c.sock, select.POLLHUP)
+        gone = [fd for fd, mask in poller.poll(0) if mask & (select.POLLHUP | select.POLLNVAL)]
+        for fd in gone:
+            client = self.clients.get(fd)
+            if client is not None:
+                self._close(client)
+        return len(gone)
+
+    def _serve_estops(self) -> None:
+        """Before each request of a turn: accept who is waiting and answer every e-stop that
+        arrived meanwhile, so an e-stop never waits for the rest of a busy turn (four clients
+        flooding `status` made a turn last milliseconds). One `epoll_wait(0)`, and a peek at
+        each readable client; not re-entered while an e-stop it found is being answered."""
+        if self._serving_estops:
+            return
+        self._serving_estops = True
+        try:
+            for key, mask in self.selector.select(timeout=0.0):
+                data = key.data
+                if data in ("unix", "tcp"):
+                    self._accept(key.fileobj, data)  # type: ignore[arg-type]
+                elif mask & selectors.EVENT_READ and _asks_estop(data):
+                    self._read(data)
+        finally:
+            self._serving_estops = False
 
     @staticmethod
     def _refuse(sock: socket.socket, code: str, message: str) -> None:
@@ -479,6 +538,7 @@ class ApiServer:
             del client.inbuf[: nl + 1]
             if line.strip():
                 self._give_way()
+                self._serve_estops()
                 reply = self.handle_line(line, client)
                 if reply:
                     self._send(client, reply)

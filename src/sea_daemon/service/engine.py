@@ -58,6 +58,10 @@ log = logging.getLogger(__name__)
 
 ESTIMATORS = {"dfm": Estimator.DFM, "tfob": Estimator.TFOB, "kalman": Estimator.KALMAN}
 LIFECYCLE_INDEX = {state: i for i, state in enumerate(Lifecycle)}
+# what the cycle compares against, as module names: an enum member looked up on its class (or
+# hashed as a dict key) costs about 0.17 us in CPython 3.11, a dozen times per cycle
+_ACTIVE, _ACTIVATING = Lifecycle.ACTIVE, Lifecycle.ACTIVATING
+_DRIVE_FAULT = int(DriveState.FAULT)
 MAX_REQUESTS_PER_CYCLE = 16
 #: Error classes in the id of a SocketCAN error frame (linux/can/error.h).
 CAN_ERR_BUSOFF = 0x040
@@ -235,6 +239,8 @@ class Engine:
         self.loop_stats: LoopStats | None = None
         self.on_frames: Callable[[list[Any], list[tuple[int, bytes]], float], None] | None = None
         self._read_ahead: list[Any] = []  # frames read before this cycle's deadline
+        self._coded_state: Lifecycle | None = None  # the state whose telemetry code is cached
+        self._state_code = 0
 
     # -- client side (any thread) --------------------------------------------------------------
 
@@ -261,7 +267,8 @@ class Engine:
         if self._read_ahead:
             frames_in = self._read_ahead + frames_in
             self._read_ahead = []
-        armed = act.state in (Lifecycle.ACTIVE, Lifecycle.ACTIVATING)
+        lifecycle = act.state
+        armed = lifecycle is _ACTIVE or lifecycle is _ACTIVATING
         act.step(now)
         if act.estop_received is not None:
             self._latch(TripReason.ESTOP, now, "ESTOP frame received on the bus")
@@ -277,7 +284,8 @@ class Engine:
         tau_sensor = tsensor.torque if tsensor.present else math.nan
         if self.law_state is None:
             self.law_state = law_init(self.coeffs, now, theta_m, theta_s)
-        active = act.state is Lifecycle.ACTIVE and self.safety.latched is None
+        lifecycle = act.state
+        active = lifecycle is _ACTIVE and self.safety.latched is None
         if not active:
             tau_ref = 0.0
         # the law may see a profile's injected measurement error; safety and telemetry keep the raw
@@ -293,15 +301,17 @@ class Engine:
         tau_cmd = out.tau_m if active else 0.0
         if not active:
             state = state._replace(tau_m=0.0)
-            if self.damping and act.state is Lifecycle.ACTIVE and out.omega_m == out.omega_m:
+            if self.damping and lifecycle is _ACTIVE and out.omega_m == out.omega_m:
                 # damping safe state: tau = -gain * omega (output side), within the torque limit
                 lim = self.cfg.limits.torque_max
                 tau_cmd = min(lim, max(-lim, -self.cfg.drive.damping_gain * out.omega_m))
         self.law_state = state
         self.last_output = out
-        age_drive = drive.age(now)
-        age_spring = spring.age(now)
-        age_ts = tsensor.age(now) if tsensor.present else 0.0
+        # sample ages (fresh samples) and frame ages (any frame: silence) [s], written out
+        # rather than six method calls
+        age_drive = now - drive.stamp
+        age_spring = now - spring.stamp
+        age_ts = now - tsensor.stamp if tsensor.present else 0.0
         nan = math.nan
         x = SafetyInputs(
             tau_cmd=tau_cmd,
@@ -312,16 +322,16 @@ class Engine:
             theta_out=theta_m - theta_s,
             current=drive.current_meas,
             ages=(
-                drive.frame_age(now),
-                spring.frame_age(now),
-                tsensor.frame_age(now) if tsensor.present else nan,
+                now - drive.frame_stamp,
+                now - spring.frame_stamp,
+                now - tsensor.frame_stamp if tsensor.present else nan,
             ),
             # an absent torque sensor's counter never moves: checking it tripped SEQUENCE_STUCK
             # five cycles after every enable without one (found by tests/service/test_trips.py)
             seqs=(drive.seq.last_seq, spring.seq.last_seq, tsensor.seq.last_seq)
             if tsensor.present
             else (drive.seq.last_seq, spring.seq.last_seq),
-            drive_fault=drive.drive_state == DriveState.FAULT,
+            drive_fault=drive.drive_state == _DRIVE_FAULT,
             bus_error=bool(self.bus_error),
             bus_off=self.bus_off,
             tau_dfm=out.tau_dfm,
@@ -377,7 +387,7 @@ class Engine:
                 age_drive * 1e6,
                 age_spring * 1e6,
                 age_ts * 1e6,
-                LIFECYCLE_INDEX[act.state],
+                self._lifecycle_code(act.state),
                 drive.drive_state,
                 0 if self.safety.latched is None else int(self.safety.latched),
                 out.estimator,
@@ -386,6 +396,14 @@ class Engine:
             )
         )
         self.cycle_count += 1
+
+    def _lifecycle_code(self, state: Lifecycle) -> int:
+        """The telemetry's code of `state`, looked up only when it changed (hashing an enum
+        member is a Python-level call)."""
+        if state is not self._coded_state:
+            self._coded_state = state
+            self._state_code = LIFECYCLE_INDEX[state]
+        return self._state_code
 
     def read_ahead(self, now: float) -> None:
         """Drain and decode what has arrived, before the deadline (the loop's spin phase); the
