@@ -36,7 +36,7 @@ from sea_daemon.config import Config, RealtimeConfig
 from sea_daemon.devices.actuator import Lifecycle
 from sea_daemon.runtime.clock import MonotonicClock
 from sea_daemon.runtime.loop import FixedRateLoop, LoopStats
-from sea_daemon.runtime.rt import apply_realtime
+from sea_daemon.runtime.rt import apply_realtime, cpuidle_driver, wants_idle_poll
 from sea_daemon.service.app import Daemon
 from sea_daemon.service.telemetry import FIELD_INDEX
 
@@ -374,10 +374,14 @@ def realtime_note(rt: RealtimeConfig) -> str:
     parts = [f"SCHED_FIFO {rt.sched_fifo_priority}" if rt.sched_fifo_priority else "SCHED_OTHER"]
     parts += ["mlockall"] if rt.mlockall else []
     parts += [f"sleep then spin {rt.spin_us:g} us", f"timer slack {rt.timer_slack_ns} ns"]
+    driver = cpuidle_driver()
     if rt.cpu_dma_latency_us >= 0:
-        parts.append(f"CPU-latency request {rt.cpu_dma_latency_us} us (idle CPUs poll, never halt)")
+        by = f"read by cpuidle driver {driver}" if driver != "none" else "not read: no cpuidle driver"
+        parts.append(f"CPU-latency request {rt.cpu_dma_latency_us} us ({by})")
     else:
         parts.append("no CPU-latency request (idle CPUs halt)")
+    if wants_idle_poll(rt, driver):
+        parts.append("an idle poller (SCHED_IDLE busy loop) on the loop's CPU, which the loop is pinned to")
     return ", ".join(parts)
 
 

@@ -1,8 +1,10 @@
 """Memory figure: resident set size of `sea daemon --sim` at start and after it ran a while.
 
 The daemon runs as its own process (the command a user runs), enabled and holding a torque,
-with one client subscribed to telemetry at 100 Hz and `status` polled at every sample; its RSS
-is read from /proc. The telemetry ring (`loop.telemetry_ring` records, one tuple per cycle)
+with one client subscribed to telemetry at 100 Hz and `status` polled at every sample; the RSS of
+its service process is read from /proc, and that of its loop process (its pid from `status`)
+too: the loop's memory is locked (mlockall), so its growth is the one that must stay flat.
+The telemetry ring (`loop.telemetry_ring` records, one tuple per cycle)
 fills during the first minute at 1 kHz, so the growth is also given from the moment it is full.
 """
 
@@ -65,7 +67,10 @@ def measure(
             waiter = telemetry(path, seconds)
             t0 = time.monotonic()
             start = rss_mb(proc.pid)
-            cycle0 = int(c.status()["cycle"])
+            first = c.status()
+            loop_pid = (first.get("processes") or {}).get("loop", {}).get("pid")
+            loop_start = rss_mb(loop_pid) if loop_pid else math.nan
+            cycle0 = int(first["cycle"])
             samples: list[tuple[float, float]] = [(0.0, start)]
             full_at: tuple[float, float] | None = None
             step = max(1.0, seconds / 60.0)
@@ -83,6 +88,7 @@ def measure(
                 if full_at is None and int(st["cycle"]) >= ring:
                     full_at = samples[-1]
             end = rss_mb(proc.pid)
+            loop_end = rss_mb(loop_pid) if loop_pid else math.nan
             cycles = int(c.status()["cycle"]) - cycle0
         waiter()
     finally:
@@ -98,6 +104,9 @@ def measure(
         "rss_end_mb": end,
         "seconds": seconds,
         "growth": (end - start) / start if start > 0 else math.nan,
+        "loop_rss_start_mb": loop_start,
+        "loop_rss_end_mb": loop_end,
+        "loop_growth": (loop_end - loop_start) / loop_start if loop_start > 0 else math.nan,
         "cycles": cycles,
         "telemetry_ring": ring,
         "rss_when_ring_full_mb": full_at[1] if full_at else None,
