@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from calib_helpers import (
+    SIM_CONFIG,
     EndToEnd,
     case_weighted_rmse,
     record,
@@ -20,8 +21,10 @@ from calib_helpers import (
 )
 
 from sea_daemon.calibration.replay import replay
+from sea_daemon.calibration.routine import excitation_profile, plan_for
 from sea_daemon.calibration.store import apply_calibration, load_calibration
-from sea_daemon.config import Config
+from sea_daemon.config import Config, load_config
+from sea_daemon.control.reference import SegmentKind
 from sea_daemon.profiles import Segment
 
 PROTO = (1, 0)
@@ -112,3 +115,26 @@ def test_tfob_pd_estimates_better_with_the_calibration(e2e: EndToEnd) -> None:
         result[label] = math.sqrt(float(np.mean(err**2)))
     print("TFOB-PD estimation RMSE [N m]", result)
     assert result["calibrated"] < result["nominal"]
+
+
+@pytest.mark.parametrize(
+    ("sign", "seed", "torque", "rate_hz"), [(1.0, 1, None, 1000.0), (-1.0, 2, 10.0, 500.0)]
+)
+def test_excitation_multisine_peaks_at_the_planned_amplitude(
+    sign: float, seed: int, torque: float | None, rate_hz: float
+) -> None:
+    """The multisine's samples, as the loop plays them, peak at plan.excitation_amplitude from the
+    preload (the excitation the routine is tuned for), within the routine's and the config's limits."""
+    cfg = load_config(SIM_CONFIG)
+    plan = plan_for(cfg, torque=torque)
+    profile = excitation_profile(plan, sign, seed, rate_hz)
+    ref = profile.plan(rate_hz)
+    (i,) = [j for j, seg in enumerate(ref.segments) if seg.kind == SegmentKind.MULTISINE]
+    start = sum(seg.samples for seg in ref.segments[:i])
+    wave = np.asarray(profile.compile(rate_hz)[start : start + ref.segments[i].samples])
+    offset = ref.segments[i].params[0]
+    assert offset == sign * plan.preload
+    peak = float(np.max(np.abs(wave - offset)))
+    assert peak == pytest.approx(plan.excitation_amplitude, rel=0.01)
+    assert float(np.min(sign * wave)) > 0.5 * plan.preload  # on its side of zero, never a ramp row
+    assert profile.peak(rate_hz) <= cfg.limits.torque_max  # the profile's bound, as validation checks it

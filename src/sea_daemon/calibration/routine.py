@@ -35,6 +35,7 @@ from sea_daemon.calibration.store import Calibration, hardware_of, protocol_stri
 from sea_daemon.config import Config
 from sea_daemon.control.law import make_law
 from sea_daemon.control.model import SeaModel, motor_encoder_step, spring_encoder_step
+from sea_daemon.control.reference import SegmentKind
 from sea_daemon.control.tuning import (
     PaperCurves,
     Recommendation,
@@ -54,6 +55,7 @@ __all__ = [
     "Tuning",
     "calibration_config",
     "excitation_profile",
+    "multisine_peak",
     "plan_for",
     "profile_rows",
     "ramp_profile",
@@ -173,29 +175,53 @@ def ramp_profile(plan: Plan) -> Profile:
     return Profile("calibrate-ramps", "slow triangle torque ramps", segs)
 
 
-def excitation_profile(plan: Plan, sign: float, seed: int) -> Profile:
-    """A multisine around a preload of sign `sign`, ramped in from and out to zero torque."""
+def excitation_profile(plan: Plan, sign: float, seed: int, rate_hz: float = 1000.0) -> Profile:
+    """A multisine around a preload of sign `sign`, ramped in from and out to zero torque.
+
+    Its samples at `rate_hz` (the loop's rate) peak at exactly `plan.excitation_amplitude`
+    from the preload, the excitation the plan was tuned for: a planned multisine is
+    offset + amplitude * mean_i sin(w_i t + phase_i), whose peak over the segment is well under
+    `amplitude` for many components with random phases, so the amplitude is divided by that
+    actual peak, computed from the plan's own frequencies and phases (`multisine_peak`).
+    """
     p = sign * plan.preload
     lo, hi = plan.excitation_band_hz
     step = plan.excitation_spacing_hz
     freqs = [float(f) for f in np.arange(lo, hi + 0.5 * step, step)]
-    segs = (
-        Segment("ramp", {"duration": 0.5, "start": 0.0, "end": p}),
-        Segment("hold", {"duration": plan.settle_s, "value": p}),
-        Segment(
-            "multisine",
-            {
-                "duration": plan.excitation_s,
-                "amplitude": plan.excitation_amplitude,
-                "frequencies": freqs,
-                "offset": p,
-                "seed": seed,
-            },
-        ),
-        Segment("ramp", {"duration": 0.5, "start": p, "end": 0.0}),
-        Segment("hold", {"duration": 0.3, "value": 0.0}),
-    )
-    return Profile(f"calibrate-excitation{'+' if sign > 0 else '-'}", "multisine around a preload", segs)
+
+    def profile(amplitude: float) -> Profile:
+        multisine = {"duration": plan.excitation_s, "amplitude": amplitude, "frequencies": freqs}
+        segs = (
+            Segment("ramp", {"duration": 0.5, "start": 0.0, "end": p}),
+            Segment("hold", {"duration": plan.settle_s, "value": p}),
+            Segment("multisine", {**multisine, "offset": p, "seed": seed}),
+            Segment("ramp", {"duration": 0.5, "start": p, "end": 0.0}),
+            Segment("hold", {"duration": 0.3, "value": 0.0}),
+        )
+        name = f"calibrate-excitation{'+' if sign > 0 else '-'}"
+        return Profile(name, "multisine around a preload", segs)
+
+    peak = multisine_peak(profile(1.0), rate_hz)
+    return profile(plan.excitation_amplitude / peak if peak > 0.0 else plan.excitation_amplitude)
+
+
+def multisine_peak(profile: Profile, rate_hz: float) -> float:
+    """max |value - offset| / amplitude of `profile`'s first multisine segment over its samples
+    at `rate_hz`, i.e. the peak of mean_i sin(w_i t + phase_i) for t = k / rate_hz, with the
+    frequencies and phases its plan really plays (0.0 without a multisine; O(samples x sines))."""
+    plan = profile.plan(rate_hz)
+    seg = next((s for s in plan.segments if s.kind == SegmentKind.MULTISINE), None)
+    if seg is None:
+        return 0.0
+    w = np.asarray(seg.params[2::2], dtype=float)
+    phase = np.asarray(seg.params[3::2], dtype=float)
+    peak = 0.0
+    chunk = max(1, 2**20 // w.size)  # bounds the (samples x sines) array to about 8 MB
+    for k0 in range(0, seg.samples, chunk):
+        t = np.arange(k0, min(seg.samples, k0 + chunk)) * plan.dt
+        wave = np.mean(np.sin(t[:, None] * w + phase), axis=1)
+        peak = max(peak, float(np.max(np.abs(wave))))
+    return peak
 
 
 # -- helpers ---------------------------------------------------------------------------------
@@ -449,7 +475,9 @@ def _steps(
         "fitted to the torque sensor gives the motor-side J_m and B_m that the mDOB inside the TFOB needs",
     )
     limit = plan.preload + max(8.0 * plan.excitation_amplitude, 0.5 * plan.ramp_torque)
-    exc = profile_rows(rig.run(excitation_profile(plan, 1.0, 1), progress=rep.progress, torque_limit=limit))
+    exc = profile_rows(
+        rig.run(excitation_profile(plan, 1.0, 1, rate), progress=rep.progress, torque_limit=limit)
+    )
     fresh_e = _check_sensor(exc, rate, "excitation", th.stale_fraction_max)
     loaded = exc["tau_ref"] >= 0.5 * plan.preload  # the hold and the multisine, not the ramps in/out
     if float(np.nanmin(exc["tau_sensor"][loaded])) < 0.0:
@@ -458,7 +486,7 @@ def _steps(
     validation: tuple[np.ndarray[Any, Any], np.ndarray[Any, Any], np.ndarray[Any, Any] | None] | None = None
     if plan.validation:
         val = profile_rows(
-            rig.run(excitation_profile(plan, -1.0, 2), progress=rep.progress, torque_limit=limit)
+            rig.run(excitation_profile(plan, -1.0, 2, rate), progress=rep.progress, torque_limit=limit)
         )
         fresh_v = _check_sensor(val, rate, "validation excitation", th.stale_fraction_max)
         validation = (val["tau_cmd"], val["tau_sensor"] - tare.tsensor_offset.value, fresh_v)
