@@ -1,4 +1,4 @@
-"""systemd friendliness: the unit file in tools/systemd and the daemon's readiness notification.
+"""systemd friendliness: the shipped unit file (package data) and the daemon's readiness notification.
 
 The unit is checked by `systemd-analyze verify` when systemd is installed (any warning fails:
 verify itself exits 0 on ignored keys), and always by reading its keys and parsing its
@@ -23,10 +23,10 @@ import pytest
 from sea_daemon.cli import build_parser
 from sea_daemon.client import Client
 from sea_daemon.config import load_config
+from sea_daemon.paths import DEFAULT_CONFIG, SYSTEMD_UNIT
 from sea_daemon.service.app import Daemon, sd_notify
 
-ROOT = Path(__file__).resolve().parents[1]
-UNIT = ROOT / "tools" / "systemd" / "sea-daemon.service"
+UNIT = SYSTEMD_UNIT
 
 
 def read_unit(path: Path = UNIT) -> configparser.ConfigParser:
@@ -120,7 +120,7 @@ def test_daemon_notifies_ready_and_stopping(notify_socket: socket.socket, tmp_pa
     """The daemon (built-in simulator, in-process) sends READY=1 after its boards answered and its
     API listens: a client connecting right when READY=1 arrives gets a status; STOPPING=1 on stop."""
     cfg = load_config(
-        ROOT / "config" / "cpea.yaml",
+        DEFAULT_CONFIG,
         {
             "loop.rate_hz": 200.0,
             "limits.sample_age_max": 0.02,

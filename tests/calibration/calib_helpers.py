@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from sea_daemon.config import SHARED_MACHINE_OVERRIDES, Config, load_config
+from sea_daemon.paths import SIM_CONFIG
 from sea_daemon.profiles import Profile, Segment
 from sea_daemon.service.lockstep import Lockstep, rows_to_columns
 
 ROOT = Path(__file__).resolve().parents[2]
-SIM_CONFIG = ROOT / "config" / "sim-miscalibrated.yaml"
 COMMITTED = ROOT / "config" / "calibration" / "cpea-sim-01.yaml"
 BENCH = ROOT / "tests" / "data" / "calibration" / "sim_bench.npz"
 #: The recommender's reference set: sines at these frequencies [Hz] x amplitudes [N m].

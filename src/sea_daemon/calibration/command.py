@@ -1,10 +1,12 @@
 """`sea calibrate`: pick the rig, run the routine with rich progress, write, print (or JSON).
 
-`--sim` runs on the built-in simulated SEA in lockstep, starting from
-`config/sim-miscalibrated.yaml` (a nominal config deliberately off the simulator's truth) unless
+`--sim` runs on the built-in simulated SEA in lockstep, starting from the shipped
+`sim-miscalibrated.yaml` (a nominal config deliberately off the simulator's truth) unless
 `--config` names another; otherwise the daemon's engine runs in real time on `--interface` /
 `--channel` (default from the config) in this process. The first Ctrl-C stops the actuator and
 aborts cleanly (exit 130); an abort for any other reason exits 1; nothing is written either way.
+The calibration goes to `--out`, by default $XDG_DATA_HOME/sea-daemon/calibration, never the
+working directory; a file git tracks (the checkout's example) is overwritten only with --force.
 """
 
 from __future__ import annotations
@@ -13,7 +15,9 @@ import argparse
 import contextlib
 import json
 import logging
+import os
 import signal
+import subprocess
 import threading
 from collections.abc import Iterator
 from pathlib import Path
@@ -31,15 +35,14 @@ from sea_daemon.calibration.routine import (
     Reporter,
     calibration_config,
     plan_for,
+    result_paths,
     run_calibration,
 )
 from sea_daemon.config import Config, load_config
+from sea_daemon.errors import ConfigError
+from sea_daemon.paths import DEFAULT_CONFIG, SIM_CONFIG, calibration_dir
 
 __all__ = ["RichReporter", "run_command"]
-
-SIM_CONFIG = "config/sim-miscalibrated.yaml"
-DEFAULT_CONFIG = "config/cpea.yaml"
-DEFAULT_OUT = "config/calibration"
 
 
 class RichReporter(Reporter):
@@ -112,13 +115,43 @@ def _sigint_sets(event: threading.Event) -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
-def _config_path(args: argparse.Namespace) -> str | None:
+def _config_path(args: argparse.Namespace) -> Path:
+    """--config, else the shipped miscalibrated simulator (--sim) or the shipped cPEA config."""
     if args.config:
-        return str(args.config)
-    for candidate in ((SIM_CONFIG,) if args.sim else ()) + (DEFAULT_CONFIG,):
-        if Path(candidate).exists():
-            return candidate
-    return None
+        return Path(args.config)
+    return SIM_CONFIG if args.sim else DEFAULT_CONFIG
+
+
+def _git_tracked(paths: list[Path]) -> list[Path]:
+    """Those of `paths` (files, or directories holding files) that a git checkout tracks."""
+    tracked = []
+    for path in paths:
+        if not path.exists():
+            continue
+        folder = path if path.is_dir() else path.parent
+        try:
+            out = subprocess.run(
+                ["git", "-C", str(folder), "ls-files", "--", str(path.resolve())],
+                capture_output=True,
+                text=True,
+                timeout=10,
+            )
+        except (OSError, subprocess.SubprocessError):
+            continue  # no git: nothing can be tracked
+        if out.returncode == 0 and out.stdout.strip():
+            tracked.append(path)
+    return tracked
+
+
+def _check_out_dir(out_dir: Path, actuator_id: str, force: bool) -> None:
+    """Refuse (ConfigError) before any motion when the outputs would overwrite tracked files."""
+    tracked = _git_tracked(list(result_paths(out_dir, actuator_id)))
+    if tracked and not force:
+        names = ", ".join(str(p) for p in tracked)
+        raise ConfigError(
+            [f"would overwrite {names}, tracked by git: write elsewhere (--out DIR) or pass --force"],
+            str(out_dir),
+        )
 
 
 def _make_rig(args: argparse.Namespace, cfg: Config) -> Rig:
@@ -134,7 +167,7 @@ def _make_rig(args: argparse.Namespace, cfg: Config) -> Rig:
         run_cfg,
         args.interface or cfg.bus.interface,
         args.channel or cfg.bus.channel,
-        socket_path=getattr(args, "socket", None),
+        socket_path=getattr(args, "socket", None) or os.environ.get("SEA_SOCKET"),  # as `sea daemon`
     )
 
 
@@ -164,14 +197,17 @@ def run_command(args: argparse.Namespace) -> int:
 
     console = Console(stderr=True)
     out = Console()
-    cfg = load_config(_config_path(args))
+    config_path = _config_path(args)
+    cfg = load_config(config_path)
+    out_dir = Path(args.out) if getattr(args, "out", None) else calibration_dir()
+    _check_out_dir(out_dir, cfg.actuator.id, bool(getattr(args, "force", False)))
     plan = plan_for(cfg, quick=bool(getattr(args, "quick", False)), torque=getattr(args, "torque", None))
     rig = _make_rig(args, cfg)
     reporter = RichReporter(console)
     paths: dict[str, Path] = {}
 
     def write(result: CalibrationResult) -> None:
-        cal, report = write_outputs(result, args.out or DEFAULT_OUT)
+        cal, report = write_outputs(result, out_dir)
         paths.update(path=cal, report=report / "report.md")
 
     engine_log = logging.getLogger("sea_daemon.service.engine")
@@ -206,6 +242,13 @@ def run_command(args: argparse.Namespace) -> int:
         reporter.close()
         engine_log.removeFilter(quiet)
     summary: dict[str, Any] = {**result.summary(), **{k: str(v) for k, v in paths.items()}}
+    # what it started from: the identified values beside these show how far off the config was
+    summary["config"] = str(config_path)
+    summary["nominal"] = {
+        "K_s": cfg.actuator.spring_stiffness,
+        "J_m": cfg.actuator.motor_inertia_motor,
+        "B_m": cfg.actuator.motor_damping_motor,
+    }
     if args.json:
         print(json.dumps(summary, indent=2))
     else:

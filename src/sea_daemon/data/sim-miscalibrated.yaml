@@ -1,6 +1,6 @@
 # The simulated SEA with a deliberately WRONG nominal actuator section: what `sea calibrate --sim`
 # starts from (the default for --sim). The `sim` section holds the true parameters (the paper's
-# Table, as in config/cpea.yaml); the `actuator` section is off by a documented amount:
+# Table, as in cpea.yaml beside this file); the `actuator` section is off by a documented amount:
 #
 #   J_m  +20 %   (7.5e-5 instead of 6.25e-5 kg m^2, motor side)
 #   B_m  +20 %   (1.2276e-4 instead of 1.023e-4 N m s/rad, motor side)
@@ -57,4 +57,4 @@ sim:
   mech_offset_width: 0.3
   tsensor_noise_std: 0.02
   tsensor_offset: 0.0
-calibration: ""                     # `sea daemon --calibration config/calibration/cpea-sim-01.yaml`
+calibration: ""                     # `sea daemon --calibration <what sea calibrate --sim wrote>`
