@@ -19,17 +19,11 @@ done
 echo
 echo "== the same step in real time: sea daemon --sim, TFOB-PD at 1 kHz, recorded and reported"
 tmp=$(mktemp -d "${TMPDIR:-/tmp}/sea-demo-XXXXXX")
-# These shared VMs stop for tens of ms now and then: the sample-age and watchdog limits are
-# widened for this run (the defaults, 5 ms and 20 ms, are for a real-time machine).
+# The timing limits are the simulator mode's (`sea daemon --sim` widens the ones a host stall
+# trips and says so in its log and in `sea status`: limits.sim_timing); only the recordings move.
 cat > "$tmp/live.yaml" <<EOF
 recording:
   directory: $tmp/runs
-limits:
-  sample_age_max: 0.25
-  stuck_counter_cycles: 250
-  overrun_consecutive_max: 1000
-drive:
-  watchdog_ms: 250
 EOF
 sock="$tmp/sea.sock"
 .venv/bin/sea daemon --sim --config "$tmp/live.yaml" --socket "$sock" > "$tmp/daemon.log" 2>&1 &
@@ -43,7 +37,7 @@ for _ in $(seq 300); do
 done
 .venv/bin/sea enable --socket "$sock"
 rc=0
-.venv/bin/sea run config/profiles/step6nm.yaml --record --socket "$sock" || rc=$?
+.venv/bin/sea run step6nm --record --socket "$sock" || rc=$?
 .venv/bin/sea status --socket "$sock"
 stop_daemon
 trap - EXIT

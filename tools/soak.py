@@ -246,7 +246,8 @@ def soak(args: argparse.Namespace) -> dict[str, Any]:
         "loop.telemetry_ring": args.ring,
         "loop.realtime.mlockall": False,
         "recording.directory": str(tmp / "runs"),
-        **({} if args.strict else SOFT_LIMITS),
+        # --strict: the config's limits, not the simulator mode's widened ones (runtime.host)
+        **({"limits.sim_timing": "strict"} if args.strict else SOFT_LIMITS),
     }
     cfg = tmp / "soak.yaml"
     cfg.write_text(overrides_yaml(overrides))

@@ -1,6 +1,8 @@
 """The daemon: a service process and the loop, ordered start and reverse stop in `finally`.
 
-Start: config (given) -> calibration -> law design -> the loop (its own process, or a thread with
+Start: config (given) -> calibration -> law design, the host's stalls measured meanwhile and the
+timing limits chosen for them (`runtime.host`: widened with the built-in simulator, the config's
+on a real bus; logged, and in status as `limits_in_force`) -> the loop (its own process, or a thread with
 `loop.process: false`) opens the bus and builds the devices -> configure (boards answer,
 versions checked) -> API -> readiness (systemd NOTIFY_SOCKET). Stop, in reverse, always: the
 loop is told to disable (ESTOP on the bus when the stop is a trip or a signal) before anything
@@ -38,6 +40,7 @@ from sea_daemon.config import Config, to_mapping
 from sea_daemon.control.law import make_law
 from sea_daemon.devices.actuator import Lifecycle
 from sea_daemon.errors import DeviceError, SeaError
+from sea_daemon.runtime.host import HostTiming, LimitsInForce, start_stall_probe, timing_limits
 from sea_daemon.runtime.loop import FixedRateLoop
 from sea_daemon.service.api import ApiServer
 from sea_daemon.service.engine import Engine, law_params
@@ -108,6 +111,8 @@ class Daemon:
     _sim_dir: tempfile.TemporaryDirectory[str] | None = None
     _loop_error: BaseException | None = None
     _shared: Any = None
+    #: The timing limits in force and why (runtime.host): logged at start, in `status`.
+    limits_in_force: LimitsInForce | None = None
 
     @property
     def separate_loop(self) -> bool:
@@ -128,7 +133,14 @@ class Daemon:
         api_path = self.socket_path or cfg.api.socket_path or default_socket_path()
         claim_socket_path(api_path)  # before anything opens the bus: another daemon, a symlink...
         rate = self.rate_hz or cfg.loop.rate_hz
-        coeffs = make_law(law_params(cfg, rate))  # designed here (scipy); the loop gets numbers
+        # the host's stalls are measured while the law is designed (about a second, scipy)
+        probe = start_stall_probe(cfg.loop.realtime.stall_probe_s)
+        try:
+            coeffs = make_law(law_params(cfg, rate))  # designed here (scipy); the loop gets numbers
+        except BaseException:
+            probe.stop()
+            raise
+        cfg = self._limits_for_host(cfg, probe.finish(), rate)
         nbytes, _, _ = layout(cfg.loop.telemetry_ring)
         shm_fd, self._shared = make_buffer(nbytes)
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
@@ -164,6 +176,8 @@ class Daemon:
         self._configure()
         # a loop thread shares this process's GIL: the API gives way to its cycles then
         self.api = ApiServer(link, cfg, api_path, self.calibration_id, loop=self.loop)
+        if self.limits_in_force is not None:
+            self.api.limits_in_force = self.limits_in_force.to_json()
         self.api.start()
         sd_notify("READY=1")
         log.info(
@@ -175,6 +189,17 @@ class Daemon:
             self.api.path,
             f"process {info.get('pid')}" if self.separate_loop else "thread",
         )
+
+    def _limits_for_host(self, cfg: Config, host: HostTiming, rate: float) -> Config:
+        """The config with the timing limits for this host and bus (`runtime.host`), said in the
+        log: widened with the built-in simulator, the config's on a real bus."""
+        cfg, self.limits_in_force = timing_limits(cfg, host, rate, sim=self.sim)
+        self.cfg = cfg
+        log.info("%s", self.limits_in_force.summary())
+        warning = self.limits_in_force.warning()
+        if warning:
+            (log.info if self.sim else log.warning)("%s", warning)
+        return cfg
 
     def _spawn_loop(self, setup: LoopSetup, theirs: socket.socket, shm_fd: int) -> None:
         """`python -m sea_daemon.service.loop_process` with the channel and the rings inherited."""
