@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -13,12 +14,11 @@ import pytest
 
 from sea_daemon.cli import main
 from sea_daemon.config import load_config, load_yaml
+from sea_daemon.paths import PROFILES
 from sea_daemon.profiles import ProfileMetrics, profile_from_mapping
 from sea_daemon.report import analyse, load_run, report, step_response
 from sea_daemon.service.lockstep import Lockstep
 from sea_daemon.service.recorder import CanRing, Recorder
-
-PROFILES = Path(__file__).resolve().parents[1] / "config" / "profiles"
 
 
 def record_profile(spec: dict[str, Any], out: Path, estimator: str, **overrides: Any) -> Path:
@@ -173,3 +173,97 @@ def test_step_response_metrics_on_a_known_signal() -> None:
         falling["overshoot_pct"] == pytest.approx(m["overshoot_pct"])
         and falling["rise_time_s"] == m["rise_time_s"]
     )
+
+
+# -- plots a person can read: titles, units, names in words, the looked-for signal on top --------
+
+SHORT_STEP = {
+    "name": "short-step",
+    "segments": [
+        {"type": "hold", "duration": 0.5, "value": 0.0},
+        {"type": "step", "duration": 1.5, "value": 6.0},
+        {"type": "hold", "duration": 0.5, "value": 0.0},
+    ],
+}
+CODE_NAME = re.compile(r"tau_|_hat|\bmdob\b|\btfob\b|\bdfm\b|\bkalman\b")
+
+
+def _texts(fig: Any) -> list[str]:
+    """Every title, axis label and legend text of a figure."""
+    out = [fig.get_suptitle()] if fig.get_suptitle() else []
+    for ax in fig.axes:
+        out += [ax.get_title(), ax.get_xlabel(), ax.get_ylabel()]
+        legend = ax.get_legend()
+        out += [t.get_text() for t in legend.get_texts()] if legend is not None else []
+    return [t for t in out if t]
+
+
+def _line(ax: Any, label_start: str) -> Any:
+    (line,) = [ln for ln in ax.get_lines() if str(ln.get_label()).startswith(label_start)]
+    return line
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, dict[str, Any]]:
+    from sea_daemon.report import json_safe
+
+    run = load_run(record_profile(SHORT_STEP, tmp_path_factory.mktemp("plots"), "tfob"))
+    return run, json_safe(analyse(run))
+
+
+def test_the_time_series_names_its_traces_in_words_and_draws_the_estimate_over_the_command(
+    short_run: tuple[Any, dict[str, Any]],
+) -> None:
+    from sea_daemon.report import timeseries_figure
+
+    run, result = short_run
+    fig = timeseries_figure(run, result)
+    top, err = fig.axes
+    texts = _texts(fig)
+    assert not [t for t in texts if CODE_NAME.search(t)], texts
+    assert "short-step" in top.get_title() and "TFOB" in top.get_title()
+    assert top.get_ylabel() == "torque [N m]" and err.get_xlabel() == "time in profile [s]"
+    assert "[N m]" in err.get_ylabel()
+    legend = [t.get_text() for t in top.get_legend().get_texts()]
+    assert "torque sensor" in legend and "fed-back estimate (TFOB)" in legend and "reference" in legend
+    command = _line(top, "command")
+    estimate, sensor = _line(top, "fed-back estimate"), _line(top, "torque sensor")
+    assert estimate.get_zorder() > sensor.get_zorder() > command.get_zorder()
+    assert command.get_linewidth() < sensor.get_linewidth()
+    # the y axis spans the reference, sensor and estimate; the command does not set it
+    d = run.data
+    shown = np.concatenate([d["tau_ref"], d["tau_sensor"], d["tau_hat"]])
+    lo, hi = top.get_ylim()
+    assert lo < np.nanmin(shown) and np.nanmax(shown) < hi < np.nanmax(shown) + 0.2 * (hi - lo)
+    if np.nanmax(d["tau_cmd"]) > hi or np.nanmin(d["tau_cmd"]) < lo:
+        assert "cut at the axis" in str(command.get_label())
+    # the error panel's scale comes from a high percentile, the steps' spikes cut and said so
+    error = run.data["tau_ref"] - run.data["tau_sensor"]
+    ylo, yhi = err.get_ylim()
+    assert yhi == -ylo and yhi < 0.5 * float(np.nanmax(np.abs(error)))
+    assert "cut at" in err.get_title() and "percentile" in err.get_title()
+
+
+def test_estimates_and_spectra_name_the_estimates_in_words_the_fed_back_one_on_top(
+    short_run: tuple[Any, dict[str, Any]],
+) -> None:
+    from sea_daemon.report import estimates_figure, spectra_figure
+
+    run, result = short_run
+    for fig in (estimates_figure(run, result), spectra_figure(run, result)):
+        texts = _texts(fig)
+        assert not [t for t in texts if CODE_NAME.search(t)], texts
+        joined = "\n".join(texts)
+        for words in ("deformation (DFM)", "mDOB estimate", "Kalman estimate", "TFOB estimate, fed back"):
+            assert words in joined, (words, texts)
+        for ax in fig.axes:
+            lines = [ln for ln in ax.get_lines() if not str(ln.get_label()).startswith("_")]
+            fed = [ln for ln in lines if "fed back" in str(ln.get_label())]
+            assert len(fed) == 1, [ln.get_label() for ln in lines]  # tau_hat is not drawn twice
+            assert fed[0].get_zorder() == max(ln.get_zorder() for ln in lines)
+    spectra = spectra_figure(run, result).axes[0]
+    assert spectra.get_ylabel() == "power spectral density [(N m)^2/Hz]"
+    assert spectra.get_xlabel() == "frequency [Hz]" and "spectra" in spectra.get_title()
+    scatter, over_time = estimates_figure(run, result).axes
+    assert scatter.get_xlabel() == "torque sensor [N m]" and scatter.get_ylabel() == "estimate [N m]"
+    assert over_time.get_ylabel() == "estimate - torque sensor [N m]"

@@ -18,10 +18,11 @@ from rich.console import Console
 from rich.table import Table
 
 from sea_daemon.config import load_config
+from sea_daemon.paths import DEFAULT_CONFIG, PROFILES
 from sea_daemon.profiles import Profile, Segment, load_profile
 from sea_daemon.service.lockstep import Lockstep
 
-STEP_PROFILE = Path("config/profiles/step6nm.yaml")
+STEP_PROFILE = PROFILES / "step6nm.yaml"
 
 
 def _profile(quick: bool) -> Profile:
@@ -65,9 +66,7 @@ def run_demo(config: str | None, out: Path, as_json: bool, quick: bool = False) 
     """Run and report; returns 0 when the run behaved (no trips)."""
     console = Console()
     profile = _profile(quick)
-    path = (
-        config if config is not None else ("config/cpea.yaml" if Path("config/cpea.yaml").exists() else None)
-    )
+    path = config if config is not None else str(DEFAULT_CONFIG)
     results: dict[str, dict[str, float]] = {}
     traces: dict[str, dict[str, np.ndarray[Any, Any]]] = {}
     t0 = time.perf_counter()
@@ -90,7 +89,7 @@ def run_demo(config: str | None, out: Path, as_json: bool, quick: bool = False) 
         "wall_s": elapsed,
     }
     (out / "demo.json").write_text(json.dumps(summary, indent=2))
-    plot = _plot(traces, out / "demo_step.png")
+    plot = _plot(traces, out / "demo_step.png", results, cfg.control.omega_q_hz)
     if as_json:
         print(json.dumps(summary, indent=2))
     else:
@@ -120,23 +119,70 @@ def run_demo(config: str | None, out: Path, as_json: bool, quick: bool = False) 
     return 0 if ok else 1
 
 
-def _plot(traces: dict[str, dict[str, np.ndarray[Any, Any]]], path: Path) -> str:
-    import matplotlib
+#: How each estimator's run is drawn, bottom to top: TFOB-PD (the paper's) last, thin and on top
+#: of a wide pale Kalman-PD trace, since the two nearly coincide.
+_STEP_STYLES: dict[str, dict[str, Any]] = {
+    "dfm": {"color": "tab:green", "lw": 1.4, "zorder": 2.0},
+    "kalman": {"color": "tab:brown", "lw": 3.5, "alpha": 0.45, "zorder": 3.0},
+    "tfob": {"color": "tab:red", "lw": 1.0, "zorder": 4.0},
+}
+_STEP_NAMES = {
+    "dfm": "DFM-PD (spring deformation)",
+    "tfob": "TFOB-PD (transmission-force observer)",
+    "kalman": "Kalman-PD (Kalman filter)",
+}
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8, 4))
+def step_figure(
+    traces: dict[str, dict[str, np.ndarray[Any, Any]]],
+    results: dict[str, dict[str, float]] | None = None,
+    omega_q_hz: float | None = None,
+) -> Any:
+    """The step as the torque sensor saw it under each estimator, and the tracking error on a
+    scale set by a high percentile of |error| (the step's transients clipped, and said so)."""
+    from sea_daemon.plotting import new_figure, scale_error_axis
+
+    fig = new_figure(9, 6.5)
+    ax1, ax2 = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 2]})
     first = next(iter(traces.values()))
-    t0 = first["t"][0]
-    ax.plot(first["t"] - t0, first["tau_ref"], "k--", label="reference")
-    for name, cols in traces.items():
-        ax.plot(cols["t"] - cols["t"][0], cols["tau_sensor"], label=f"{name.upper()}-PD (sensor)")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("output torque [N m]")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
+    t = first["t"] - first["t"][0]
+    ax1.plot(t, first["tau_ref"], color="black", ls=(0, (4, 2)), lw=1.0, zorder=1.0, label="reference")
+    order = sorted(traces, key=lambda n: float(_STEP_STYLES.get(n, {}).get("zorder", 2.0)))
+    errors = []
+    for name in order:
+        cols = traces[name]
+        style = _STEP_STYLES.get(name, {"lw": 1.0, "zorder": 2.0})
+        label = _STEP_NAMES.get(name, f"{name.upper()}-PD")
+        if name == "tfob" and omega_q_hz is not None:
+            label = f"TFOB-PD (transmission-force observer, omega_Q {omega_q_hz:g} Hz)"
+        r = (results or {}).get(name)
+        if r is not None:
+            label += f": steady-state error {round(r['steady_state_error'], 2) + 0.0:+.2f} N m"
+        tn = cols["t"] - cols["t"][0]
+        ax1.plot(tn, cols["tau_sensor"], label=label, **style)
+        err = cols["tau_ref"] - cols["tau_sensor"]
+        errors.append(err)
+        ax2.plot(tn, err, **style)
+    ax1.set_ylabel("output torque, torque sensor [N m]")
+    ax1.set_title(
+        "6 N m step on the simulated SEA: PD with feed-forward, each feedback estimator", fontsize=10
+    )
+    ax1.legend(fontsize=8, loc="center right")
+    ax2.axhline(0.0, color="black", lw=0.5, zorder=1.0)
+    scale_error_axis(ax2, errors, "tracking error")
+    ax2.set_ylabel("reference - sensor [N m]")
+    ax2.set_xlabel("time [s]")
+    for ax in (ax1, ax2):
+        ax.grid(True, alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    return fig
+
+
+def _plot(
+    traces: dict[str, dict[str, np.ndarray[Any, Any]]],
+    path: Path,
+    results: dict[str, dict[str, float]] | None = None,
+    omega_q_hz: float | None = None,
+) -> str:
+    step_figure(traces, results, omega_q_hz).savefig(path, dpi=100)
     return str(path)

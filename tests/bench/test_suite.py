@@ -17,9 +17,9 @@ from sea_daemon.bench.common import MODES
 from sea_daemon.bench.suite import PARTS, SCHEMA, run_suite, to_markdown, validate
 from sea_daemon.cli import main as sea_main
 from sea_daemon.config import load_config
+from sea_daemon.paths import DEFAULT_CONFIG
 
-ROOT = Path(__file__).resolve().parents[2]
-CONFIG = ROOT / "config" / "cpea.yaml"
+CONFIG = DEFAULT_CONFIG
 
 
 @pytest.fixture(scope="module")
@@ -61,6 +61,23 @@ def test_api_gil_and_memory_figures(results: dict[str, Any]) -> None:
     assert mem["cycles"] > 0
 
 
+def test_cli_startup_times_every_client_command_against_the_interpreter(results: dict[str, Any]) -> None:
+    cli = results["cli_startup"]
+    assert cli["rounds"] >= 1 and cli["python_ms"] > 0
+    names = ("status", "torque", "set", "enable", "estop")
+    assert set(cli["commands"]) == set(names)
+    for name in names:
+        c = cli["commands"][name]
+        assert c["argv"].startswith("sea " + ("set kp" if name == "set" else name))
+        assert 0 < c["min_ms"] <= c["median_ms"] <= c["max_ms"]
+        assert cli[f"{name}_ratio"] == pytest.approx(cli[f"{name}_ms"] / cli["python_ms"])
+        assert 0 <= c["failed_runs"] <= cli["rounds"]
+    for name in ("status", "set", "estop"):  # they do not depend on the actuator being active
+        assert cli["commands"][name]["failed_runs"] == 0, cli["commands"][name]["failures"]
+    assert cli["worst_ratio"] == max(cli[f"{n}_ratio"] for n in names)
+    assert results["meta"]["goals_met"]["cli_startup"] in (True, False)  # a verdict, never a failure
+
+
 def test_baselines_are_measured_in_the_same_run(results: dict[str, Any]) -> None:
     codec = results["codec"]
     assert set(codec["messages"]) == {"DRIVE_CMD", "SYNC", "MOTOR_FB", "SPRING_FB", "TORQUE_FB"}
@@ -76,7 +93,9 @@ def test_markdown_has_one_row_per_figure_and_the_machine(results: dict[str, Any]
     text = to_markdown(results)
     first = text.split("\n\n")[2]  # title, date and machine, then the figures table
     table = [line for line in first.splitlines() if line.startswith("| ") and "---" not in line]
-    assert len(table) == 1 + 11  # header + 11 figures (9 of issue 10, 1 kHz and 2 kHz lateness, GIL)
+    # header + 12 figures (9 of issue 10, 1 kHz and 2 kHz lateness, GIL, issue 18's CLI start-up)
+    assert len(table) == 1 + 12
+    assert "| client command wall time" in first and "within 10x" in first
     assert "| 2 kHz | bare |" in text and "| `status` back to back |" in text  # issue 5's tables
     assert "nproc" not in text and f"{results['meta']['machine']['nproc']} CPUs" in text
     assert results["meta"]["machine"]["kernel"] in text

@@ -6,7 +6,17 @@ from __future__ import annotations
 import argparse
 
 #: The suite's parts, in the order they run.
-PARTS = ("codec", "law_step", "bus_load", "lockstep_speed", "loop", "api", "memory", "hostile")
+PARTS = (
+    "codec",
+    "law_step",
+    "bus_load",
+    "lockstep_speed",
+    "loop",
+    "api",
+    "cli_startup",
+    "memory",
+    "hostile",
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

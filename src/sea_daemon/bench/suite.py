@@ -4,7 +4,8 @@
 
 Parts run in this order (pure CPU first, real-time loop next, the daemon process last):
 codec, law_step, bus_load, lockstep_speed, loop (loop_work_1khz, loop_lateness, max_rate),
-api (api and the GIL measurement), memory. `--quick` takes under 2 minutes; `--tiny` is the
+api (api and the GIL measurement), cli_startup (each client command against `python -c pass`),
+memory. `--quick` takes under 2 minutes; `--tiny` is the
 CI smoke run (the same code, blocks too short for meaningful numbers). See
 docs/bench/README.md for the JSON schema.
 """
@@ -26,6 +27,7 @@ from typing import Any
 from sea_daemon.bench.common import MODES, Mode, machine
 from sea_daemon.bench.options import PARTS, add_arguments
 from sea_daemon.config import Config, load_config
+from sea_daemon.paths import DEFAULT_CONFIG as DEFAULT_CONFIG_PATH
 
 #: Required keys of each section (issue 10's schema); sections may carry more.
 SCHEMA: dict[str, tuple[str, ...]] = {
@@ -39,6 +41,16 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     "api": ("rtt_p50_us", "rtt_p99_us"),
     "memory": ("rss_start_mb", "rss_end_mb", "seconds"),
     "hostile": ("window_s", "estop_trials"),
+    "cli_startup": (
+        "python_ms",
+        "status_ms",
+        "torque_ms",
+        "set_ms",
+        "enable_ms",
+        "estop_ms",
+        "worst_ratio",
+        "rounds",
+    ),
 }
 HOSTILE_KEYS = (
     "lateness_p99_us",
@@ -60,8 +72,9 @@ PART_SECTIONS = {
     "api": ("api", "gil"),
     "memory": ("memory",),
     "hostile": ("hostile",),
+    "cli_startup": ("cli_startup",),
 }
-DEFAULT_CONFIG = "config/cpea.yaml"
+DEFAULT_CONFIG = str(DEFAULT_CONFIG_PATH)  # the shipped cPEA config (package data)
 #: The work-per-cycle goal (p50 40 us, p99 150 us) was set on a host whose cantools DRIVE_CMD
 #: encode took this long [us]; each run scales the goal by its own cantools figure over this.
 GOAL_HOST_CANTOOLS_ENCODE_US = 6.6
@@ -170,8 +183,17 @@ def goals(r: dict[str, Any]) -> dict[str, bool | None]:
     bl = r.get("bus_load")
     out["bus_load"] = None if not bl else bl["load_at_1khz"] < 0.60
     out["api"] = None
+    cli = r.get("cli_startup")
+    out["cli_startup"] = None if not cli else cli["worst_ratio"] <= cli.get("goal_ratio", 10.0)
     mem = r.get("memory")
-    out["memory"] = None if not mem else mem["rss_end_mb"] <= 1.05 * mem["rss_start_mb"]
+    out["memory"] = (
+        None
+        if not mem
+        else (
+            mem["rss_end_mb"] <= 1.05 * mem["rss_start_mb"]
+            and not mem.get("loop_rss_end_mb", 0.0) > 1.05 * mem.get("loop_rss_start_mb", math.nan)
+        )
+    )  # the loop process's growth counts too (a nan, no figure, does not fail it)
     return out
 
 
@@ -301,12 +323,27 @@ def table_rows(r: dict[str, Any]) -> list[tuple[str, str, str, str, str]]:
                 "report",
             )
         )
+    if cli := r.get("cli_startup"):
+        ratios = ", ".join(
+            f"{name} {_f(cli.get(f'{name}_ms'), 0)} ms ({_f(cli.get(f'{name}_ratio'))}x)"
+            for name in ("status", "torque", "set", "enable", "estop")
+        )
+        rows.append(
+            (
+                f"client command wall time, median of {cli['rounds']} runs each (daemon on the simulator)",
+                f"`python -c pass` {_f(cli['python_ms'], 0)} ms",
+                f"{ratios}; worst {_f(cli['worst_ratio'])}x",
+                f"every command within {_f(cli.get('goal_ratio', 10.0), 0)}x",
+                _met(g["cli_startup"]),
+            )
+        )
     if mem := r.get("memory"):
         rows.append(
             (
-                f"daemon memory (RSS) after {_f(mem['seconds'], 0)} s",
-                f"at start {_f(mem['rss_start_mb'])} MiB",
-                f"{_f(mem['rss_end_mb'])} MiB ({_pct(mem.get('growth'), 1)})",
+                f"daemon memory (RSS) after {_f(mem['seconds'], 0)} s: service / loop process",
+                f"at start {_f(mem['rss_start_mb'])} / {_f(mem.get('loop_rss_start_mb', math.nan))} MiB",
+                f"{_f(mem['rss_end_mb'])} MiB ({_pct(mem.get('growth'), 1)}) / "
+                f"{_f(mem.get('loop_rss_end_mb', math.nan))} MiB ({_pct(mem.get('loop_growth'), 1)})",
                 "growth under 5 % (after 10 minutes)",
                 _met(g["memory"]),
             )
@@ -543,6 +580,10 @@ def run_suite(
                 results["gil"] = gil
                 tool_api = None if mode.name == "tiny" else bench_api.measure(quick=mode.name != "full")
                 results["api"] = tool_api or own_api
+            elif part == "cli_startup":
+                from sea_daemon.bench import clistart
+
+                results["cli_startup"] = clistart.measure(mode, cfg, workdir)
             elif part == "hostile":
                 from sea_daemon.bench import hostile
 
@@ -572,7 +613,7 @@ def build_parser(prog: str = "sea bench") -> argparse.ArgumentParser:
     """Arguments of `tools/bench.py` (the same as `sea bench`)."""
     p = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
     add_arguments(p)
-    p.add_argument("--config", help=f"config file (default {DEFAULT_CONFIG} if present)")
+    p.add_argument("--config", help="config file (default: the shipped cpea.yaml)")
     return p
 
 
