@@ -8,12 +8,11 @@ import pytest
 
 from sea_daemon.config import config_from_mapping, load_config, schema_rows
 from sea_daemon.errors import ConfigError
-
-REPO = Path(__file__).resolve().parents[1]
+from sea_daemon.paths import DEFAULT_CONFIG
 
 
 def test_shipped_config_is_valid_and_is_the_papers_table() -> None:
-    dut = load_config(REPO / "config" / "cpea.yaml")
+    dut = load_config(DEFAULT_CONFIG)
     a = dut.actuator
     assert (a.motor_inertia_motor, a.motor_damping_motor, a.gear_ratio) == (6.25e-5, 1.023e-4, 100)
     assert (a.spring_stiffness, a.load_inertia, a.spring_encoder_bits) == (4950, 0.216, 19)

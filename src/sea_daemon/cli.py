@@ -12,25 +12,28 @@ import logging
 import os
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
 
-from sea_daemon import __version__
-from sea_daemon.config import Config, load_config, load_yaml
+from sea_daemon import __version__, paths
 from sea_daemon.errors import ApiError, SeaError
+
+if TYPE_CHECKING:  # the config module (and YAML) only for the commands that read a config
+    from sea_daemon.config import Config
 
 console = Console(stderr=False)
 err_console = Console(stderr=True)
 
-DEFAULT_CONFIG = "config/cpea.yaml"
+#: The shipped config (package data), the default of every command that takes --config.
+DEFAULT_CONFIG = paths.DEFAULT_CONFIG
 
 
 def _load_cfg(args: argparse.Namespace, overrides: dict[str, Any] | None = None) -> Config:
-    path = args.config
-    if path is None and Path(DEFAULT_CONFIG).exists():
-        path = DEFAULT_CONFIG
-    return load_config(path, overrides)
+    """--config, else the shipped config (wherever the command runs: no cwd-relative lookup)."""
+    from sea_daemon.config import load_config  # 40 ms a client command does not pay
+
+    return load_config(args.config or DEFAULT_CONFIG, overrides)
 
 
 def _client(args: argparse.Namespace, timeout: float = 5.0) -> Any:
@@ -56,7 +59,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     """The main job on the built-in simulator: the 6 N m step with DFM vs TFOB-PD."""
     from sea_daemon.demo import run_demo
 
-    return run_demo(args.config, Path(args.out), args.json, quick=args.quick)
+    out = Path(args.out) if args.out else paths.data_home() / "demo"
+    return run_demo(args.config, out, args.json, quick=args.quick)
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
@@ -83,7 +87,9 @@ def cmd_daemon(args: argparse.Namespace) -> int:
     sim = args.sim or args.sim_thread
     interface = "loopback" if sim else (args.interface or cfg.bus.interface)
     channel = args.channel or (f"sea-sim-{__import__('os').getpid()}" if sim else cfg.bus.channel)
-    daemon = Daemon(cfg, interface, channel, sim=sim, sim_process=args.sim, socket_path=args.socket)
+    # --socket, else $SEA_SOCKET (where every client looks), else api.socket_path, else the default
+    socket_path = args.socket or os.environ.get("SEA_SOCKET") or None
+    daemon = Daemon(cfg, interface, channel, sim=sim, sim_process=args.sim, socket_path=socket_path)
     daemon.force_calibration = args.force_calibration
     return run_daemon(daemon, args.duration)
 
@@ -118,18 +124,35 @@ def cmd_status(args: argparse.Namespace) -> int:
     if args.json:
         _print(args, st)
         return 0
+    from sea_daemon.protocol.messages import fault_text
+
     tel = st.get("telemetry", {})
     loop = st.get("loop", {})
     trip = st["trip"]
+    fault = st.get("drive_fault") or 0
+    drive = f"{st['drive_state']}" + (f", fault {fault_text(fault)}" if fault else "")
     console.print(
-        f"lifecycle [bold]{st['lifecycle']}[/]  drive {st['drive_state']}  "
+        f"lifecycle [bold]{st['lifecycle']}[/]  drive {drive}  "
         f"estimator {st['estimator']} (omega_Q {st['omega_q_hz']:.2f} Hz, Kp {st['kp']}, Kd {st['kd']})"
     )
     console.print("trip: " + (f"[bold red]{trip}[/] {st['trip_detail']}" if trip else "[green]none[/]"))
+    lif = st.get("limits_in_force") or {}
+    host = lif.get("host") or {}
+    stalls = "stalls not measured"
+    if host.get("probe_s"):
+        stalls = f"worst host stall {host['stall_max_ms']:g} ms in {host['probe_s']:g} s"
+    if lif.get("widened"):  # the simulator mode's timing limits (runtime.host); --json says why
+        keys = ", ".join(f"{k.split('.')[-1]} {v['value']:g} {v['unit']}" for k, v in lif["widened"].items())
+        console.print(f"limits: simulator mode, timing widened ({stalls}): {keys}", highlight=False)
+    elif lif and not lif.get("real_time_capable", True):
+        why = "; ".join(lif.get("not_real_time", []))
+        console.print(f"limits: the config's; this host is not real-time capable ({why})", highlight=False)
     if tel:
+        sensor = tel.get("tau_sensor")
+        sensor_text = f"{sensor:+.3f}" if isinstance(sensor, int | float) else "absent"
         console.print(
             f"tau_ref {tel['tau_ref']:+.3f}  tau_hat {tel['tau_hat']:+.3f}  "
-            f"DFM {tel['tau_dfm']:+.3f}  TFOB {tel['tau_tfob']:+.3f}  sensor {tel['tau_sensor']}  N m"
+            f"DFM {tel['tau_dfm']:+.3f}  TFOB {tel['tau_tfob']:+.3f}  sensor {sensor_text}  N m"
         )
     if loop:
         lat = loop["lateness_us"]
@@ -146,6 +169,9 @@ def cmd_status(args: argparse.Namespace) -> int:
         line = "processes: " + ", ".join(parts) + f"; ring drops {(st.get('ring') or {}).get('dropped', 0)}"
         lost = (st.get("service") or {}).get("lost")
         console.print(line + (f"; [bold red]service lost[/]: {lost}" if lost else ""))
+    dirs = st.get("directories") or {}
+    if dirs.get("recordings"):
+        console.print(f"recordings: {dirs['recordings']}", highlight=False)
     return 0
 
 
@@ -192,22 +218,50 @@ def cmd_enable(args: argparse.Namespace) -> int:
 
 
 def cmd_torque(args: argparse.Namespace) -> int:
-    """Hold a torque reference for a time, then zero."""
+    """Hold a torque reference for a time, then zero (a bad hold time refused before connecting)."""
+    from sea_daemon.service import wire
+
+    wire.check_args("set_torque", {"value": args.value, "hold": args.hold})
     with _client(args) as c:
         result = c.set_torque(args.value, args.hold)
     _print(args, {"result": result}, f"holding {args.value} N m for {args.hold} s")
     return 0
 
 
+#: `sea set WHAT VALUE`: the API op it sends and the op's one argument.
+SET_OPS = {
+    "estimator": ("set_estimator", "estimator"),
+    "omega-q": ("set_omega_q", "hz"),
+    "kp": ("set_gains", "kp"),
+    "kd": ("set_gains", "kd"),
+}
+
+
+def _set_request(what: str, text: str) -> tuple[str, dict[str, Any]]:
+    """The request `sea set WHAT VALUE` sends, checked against the API's schema before anything
+    connects: not a number or not an estimator is a usage error (exit 2), a number out of the
+    schema's range bad input (exit 65); the daemon still narrows ranges to its config."""
+    from sea_daemon.errors import UsageError
+    from sea_daemon.service import wire
+
+    op, name = SET_OPS[what]
+    arg = wire.OPS[op][name]
+    value: Any = text
+    if arg.kind == "num":
+        try:
+            value = float(text)
+        except ValueError:
+            raise UsageError(f"sea set {what}: {text!r} is not a number") from None
+    elif arg.choices and text not in arg.choices:
+        raise UsageError(f"sea set {what}: {text!r} is not one of {', '.join(arg.choices)}")
+    return op, wire.check_args(op, {name: value})
+
+
 def cmd_set(args: argparse.Namespace) -> int:
-    """Change the estimator, omega_Q or gains (bumpless)."""
+    """Change the estimator, omega_Q or gains (bumpless); the value is checked before connecting."""
+    op, request = _set_request(args.what, args.value)
     with _client(args) as c:
-        if args.what == "estimator":
-            result = c.call("set_estimator", estimator=args.value)
-        elif args.what == "omega-q":
-            result = c.call("set_omega_q", hz=float(args.value))
-        else:
-            result = c.call("set_gains", **{args.what: float(args.value)})
+        result = c.call(op, **request)
     _print(args, {"result": result}, f"{args.what} = {args.value}")
     return 0
 
@@ -218,8 +272,11 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     from sea_daemon.profiles import profile_from_mapping
 
-    profile = load_yaml(args.profile)
-    profile_from_mapping(profile, str(args.profile))  # a bad file fails here, naming file and key
+    source = paths.resolve_profile(args.profile)  # a file, or a shipped profile by name
+    from sea_daemon.config import load_yaml
+
+    profile = load_yaml(source)
+    profile_from_mapping(profile, str(source))  # a bad file fails here, naming file and key
     columns = (
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -247,7 +304,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             )
             bar.update(task, completed=duration * (prog if prog is not None else 1.0), live=live)
 
-        out = c.run_profile_and_wait(profile, record=args.record, source=str(args.profile), progress=progress)
+        out = c.run_profile_and_wait(profile, record=args.record, source=str(source), progress=progress)
     started, st, metrics = out["started"], out["status"], out["metrics"] or {}
     result = {
         "profile": started["name"],
@@ -274,13 +331,26 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 1 if st["trip"] or metrics.get("how") not in (None, "finished") else 0
 
 
+def _recording_dir(args: argparse.Namespace) -> Path:
+    """Where `sea report` looks up a run name: the --config's recording directory if one is
+    named, else the running daemon's (it reports it in status), else the default directory."""
+    if args.config is None and not Path(args.run).exists():
+        try:
+            with _client(args, timeout=2.0) as c:
+                reported = (c.status().get("directories") or {}).get("recordings")
+            if reported:
+                return Path(reported)
+        except (SeaError, OSError) as exc:  # no daemon (DaemonNotRunning), or one that cannot answer
+            logging.getLogger(__name__).debug("no daemon to ask for its recording directory: %s", exc)
+    return paths.runs_dir(_load_cfg(args).recording.directory)
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     """Metrics and PNG plots of a recorded run (a folder, a name under the recording dir, latest)."""
     from sea_daemon.report import print_report, report
 
-    cfg = _load_cfg(args)
     out = Path(args.out) if args.out else None
-    result = report(args.run, cfg.recording.directory, out, not args.no_plots)
+    result = report(args.run, _recording_dir(args), out, not args.no_plots)
     if args.json:
         print(json.dumps(result, indent=1))
     else:
@@ -330,15 +400,32 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 def cmd_config(args: argparse.Namespace) -> int:
     """Validate a config file and print it (or the documented schema)."""
-    from sea_daemon.config import schema_rows, to_mapping
+    from sea_daemon.config import schema_entries, schema_rows, to_mapping
 
+    if args.paths:
+        cfg = _load_cfg(args)
+        where = {
+            **paths.shipped_files(),
+            "recordings": str(paths.runs_dir(cfg.recording.directory)),
+            "calibrations": str(paths.calibration_dir()),
+        }
+        _print(args, where, "\n".join(f"{k:<18} {v}" for k, v in where.items()))
+        return 0
     if args.schema:
-        from rich.table import Table
+        if args.json:
+            print(json.dumps(schema_entries(), indent=1, default=str))
+        elif not console.is_terminal:
+            # piped: one full, tab-separated row per key (a table would cut them at 80 columns)
+            for row in schema_rows():
+                print("\t".join(row))
+        else:
+            from rich.table import Table
 
-        table = Table("key", "type", "default", "unit / range", "meaning")
-        for row in schema_rows():
-            table.add_row(*row)
-        console.print(table)
+            table = Table("key", "type", "default", "unit / range", "meaning")
+            table.columns[0].no_wrap = True  # a key is what one copies: never folded or cut
+            for row in schema_rows():
+                table.add_row(*row)
+            console.print(table)
         return 0
     cfg = _load_cfg(args)
     _print(args, to_mapping(cfg), f"[green]{args.config or DEFAULT_CONFIG}: valid[/]")
@@ -368,7 +455,7 @@ def build_parser() -> argparse.ArgumentParser:
     def add(name: str, fn: Any, help_: str) -> argparse.ArgumentParser:
         sp = sub.add_parser(name, help=help_, description=help_)
         sp.set_defaults(fn=fn)
-        sp.add_argument("--config", help=f"config file (default {DEFAULT_CONFIG} if present)")
+        sp.add_argument("--config", help="config file (default: the shipped one, see `sea config --paths`)")
         return sp
 
     def client_args(sp: argparse.ArgumentParser) -> None:
@@ -381,7 +468,7 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--json", action="store_true", help="machine-readable output (errors too)")
 
     sp = add("demo", cmd_demo, "run the 6 N m step with DFM and TFOB-PD on the simulator and compare")
-    sp.add_argument("--out", default="runs/demo", help="where to write the plot and JSON")
+    sp.add_argument("--out", help="where to write the plot and JSON (default $XDG_DATA_HOME/sea-daemon/demo)")
     sp.add_argument("--json", action="store_true", help="print the results as JSON")
     sp.add_argument("--quick", action="store_true", help="shorter run (for tests)")
 
@@ -400,7 +487,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--sim-thread", action="store_true", help="built-in simulated SEA in a thread of this process"
     )
     sp.add_argument("--rate", type=float, help="loop rate [Hz] (overrides the config)")
-    sp.add_argument("--socket", help="API socket path")
+    sp.add_argument("--socket", help="API socket path (default $SEA_SOCKET, else api.socket_path)")
     sp.add_argument("--duration", type=float, help="stop after this many seconds")
     sp.add_argument("--calibration", help="calibration file to load (overrides the config's `calibration`)")
     sp.add_argument(
@@ -439,23 +526,39 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("value", type=float, help="output torque [N m]")
     sp.add_argument("--hold", type=float, default=1.0, help="hold time [s] (default 1)")
     client_args(sp)
-    sp = add("set", cmd_set, "change estimator, omega-q [Hz], kp or kd while running (bumpless)")
-    sp.add_argument("what", choices=["estimator", "omega-q", "kp", "kd"])
-    sp.add_argument("value")
+    from sea_daemon.service.wire import OPS  # light: the schema the client checks requests with
+
+    estimators = ", ".join(OPS["set_estimator"]["estimator"].choices)
+    sp = add(
+        "set",
+        cmd_set,
+        f"change the estimator ({estimators}), omega-q [Hz], kp or kd while running (bumpless)",
+    )
+    sp.add_argument("what", choices=list(SET_OPS), help="what to change")
+    sp.add_argument(
+        "value",
+        help=f"estimator: one of {estimators}; omega-q: Q-filter bandwidth [Hz]; "
+        "kp: proportional gain [N m/N m]; kd: derivative gain [s]",
+    )
     client_args(sp)
     sp = add("run", cmd_run, "run a torque profile (YAML) inside the daemon, sample-exact at the loop rate")
-    sp.add_argument("profile", help="profile file, e.g. config/profiles/step6nm.yaml")
+    sp.add_argument(
+        "profile", help="profile file, or a shipped profile's name: step6nm, sine3nm, chirp_frf, measstep"
+    )
     sp.add_argument("--record", action="store_true", help="record the run (then: sea report latest)")
     client_args(sp)
     sp = add("record", cmd_record, "start or stop a full-rate recording (telemetry.csv, meta.json, can.log)")
-    sp.add_argument("action", choices=["start", "stop"])
-    sp.add_argument("name", nargs="?", help="run folder name under recording.directory (start)")
+    sp.add_argument("action", choices=["start", "stop"], help="start a recording, or stop the one running")
+    sp.add_argument(
+        "name", nargs="?", help="start: the run folder under recording.directory (default run-TIME)"
+    )
     client_args(sp)
     sp = add("report", cmd_report, "RMSE, step metrics, Bode (chirp) and PNG plots of a recorded run")
     sp.add_argument("run", help="run folder, a run name under recording.directory, or 'latest'")
     sp.add_argument("--out", help="where to write the plots and report.json (default: the run folder)")
     sp.add_argument("--no-plots", action="store_true", help="metrics only")
     sp.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    sp.add_argument("--socket", help="daemon to ask for its recording directory (default $SEA_SOCKET)")
     sp = add("monitor", cmd_monitor, "live dashboard of the running daemon (keys: space e-stop, q quit)")
     sp.add_argument("--socket", help="daemon API socket (default $XDG_RUNTIME_DIR/sea-daemon.sock)")
     sp.add_argument("--rate", type=float, default=10.0, help="screen refresh rate [Hz] (default 10)")
@@ -464,17 +567,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sp = add("config", cmd_config, "validate a config file, or print the schema")
     sp.add_argument("--schema", action="store_true", help="print every key with its unit and range")
-    sp.add_argument("--json", action="store_true")
+    sp.add_argument(
+        "--paths", action="store_true", help="print where the shipped configs, profiles, unit and data are"
+    )
+    sp.add_argument(
+        "--json", action="store_true", help="print the config (or --schema, --paths) as JSON, errors too"
+    )
     sp = add("calibrate", cmd_calibrate, "identify K_s, J_m, B_m, DFM offset, omega_Q; write the calibration")
     sp.add_argument(
         "--sim",
         action="store_true",
-        help="on the simulated SEA (default --config config/sim-miscalibrated.yaml)",
+        help="on the simulated SEA (default --config: the shipped sim-miscalibrated.yaml, K_s +10 %%)",
     )
     sp.add_argument("--interface", help="python-can interface of a real bus (default from config)")
     sp.add_argument("--channel", help="CAN channel of a real bus, e.g. can0")
     sp.add_argument("--socket", help="API socket while calibrating on a real bus")
-    sp.add_argument("--out", default="config/calibration", help="output directory (default %(default)s)")
+    sp.add_argument("--out", help="output directory (default $XDG_DATA_HOME/sea-daemon/calibration)")
+    sp.add_argument("--force", action="store_true", help="overwrite a calibration that git tracks")
     sp.add_argument("--torque", type=float, help="ramp amplitude [N m] (default min(6, limits))")
     sp.add_argument("--quick", action="store_true", help="half the motion: one ramp cycle, no validation")
     sp.add_argument("--faults", help="--sim only: fault plan (YAML) injected into the simulator")
@@ -528,7 +637,11 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(args, "json", False):
             err = {"code": getattr(exc, "code", type(exc).__name__), "message": str(exc), "exit_code": code}
             print(json.dumps({"error": err}))
-        err_console.print(f"[bold red]error:[/] {exc}", markup=True, highlight=False)
+        from rich.markup import escape
+
+        # the message as one line a script can grep (no wrap at 80 columns when piped), and
+        # its brackets (ranges, file names) printed, not read as markup
+        err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
         return code
     except KeyboardInterrupt:
         return 130

@@ -32,6 +32,13 @@ from sea_daemon.service.sockpath import default_socket_path
 PENDING_TELEMETRY_MAX = 256
 
 
+#: What a "no daemon" error suggests: where to start one, or how to name the socket it serves.
+NO_DAEMON_HINT = (
+    "start one (`sea daemon --sim` runs it on the simulator) or give its socket with --socket or $SEA_SOCKET"
+)
+NO_DAEMON_HINT_TCP = "start one with api.tcp_port set to this port, or give the right --tcp port"
+
+
 class DaemonNotRunning(SeaError, ConnectionError):
     """No daemon answers on the socket."""
 
@@ -68,7 +75,8 @@ class Client:
             self.sock.connect(address)
         except (FileNotFoundError, ConnectionRefusedError) as exc:
             self.sock.close()
-            raise DaemonNotRunning(f"no daemon on {self.path} ({exc.strerror})") from None
+            hint = NO_DAEMON_HINT_TCP if tcp_port else NO_DAEMON_HINT
+            raise DaemonNotRunning(f"no daemon on {self.path} ({exc.strerror}): {hint}") from None
         except PermissionError as exc:
             self.sock.close()
             raise DaemonNotRunning(f"not allowed to connect to {self.path} ({exc.strerror})") from None

@@ -117,6 +117,14 @@ class RealtimeConfig:
         "caches); auto: on when the CPU-latency request is 0 but the kernel has no cpuidle "
         "driver to honour it (these VMs)",
     )
+    stall_probe_s: float = spec(
+        1.0,
+        "measure the host's stalls this long at start (a pinned probe per CPU, beside the law's "
+        "design): reported, and the simulator mode's timing limits follow them; 0: not measured",
+        "s",
+        lo=0.0,
+        hi=60.0,
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -178,22 +186,37 @@ class ControlConfig:
 
 @dataclass(frozen=True, slots=True)
 class LimitsConfig:
-    """Safety limits; the API can lower but never raise these."""
+    """Safety limits; the API can lower but never raise these. Every one is bounded: the upper
+    bounds lie far beyond any series elastic actuator, so a typo (1e6) is refused, not obeyed."""
 
-    torque_max: float = spec(20.0, "output-side motor torque command saturation", "N m", lo=0.0)
-    torque_slew: float = spec(4000.0, "command slew-rate limit", "N m/s", lo=0.0)
-    deflection_max: float = spec(0.006, "spring deflection trip", "rad", lo=0.0)
-    motor_velocity_max_motor: float = spec(600.0, "motor velocity trip, motor side", "rad/s", lo=0.0)
-    output_position_min: float = spec(-3.2, "output position window, low", "rad")
-    output_position_max: float = spec(3.2, "output position window, high", "rad")
-    drive_current_max: float = spec(20.0, "drive phase current trip", "A", lo=0.0)
-    sample_age_max: float = spec(0.005, "oldest acceptable sensor sample", "s", lo=0.0)
-    stuck_counter_cycles: int = spec(5, "cycles a sequence counter may repeat before a trip", "cycles", lo=1)
-    sensor_disagreement_max: float = spec(
-        4.0, "|estimate - torque sensor| trip (when the sensor is present)", "N m", lo=0.0
+    torque_max: float = spec(20.0, "output-side motor torque command saturation", "N m", lo=0.0, hi=1000.0)
+    torque_slew: float = spec(4000.0, "command slew-rate limit", "N m/s", lo=0.0, hi=1e6)
+    # the spring encoder reads +-pi rad (sea.dbc SPRING_FB.Deflection)
+    deflection_max: float = spec(0.006, "spring deflection trip", "rad", lo=0.0, hi=math.pi)
+    motor_velocity_max_motor: float = spec(600.0, "motor velocity trip, motor side", "rad/s", lo=0.0, hi=1e5)
+    output_position_min: float = spec(-3.2, "output position window, low", "rad", lo=-1000.0, hi=1000.0)
+    output_position_max: float = spec(3.2, "output position window, high", "rad", lo=-1000.0, hi=1000.0)
+    drive_current_max: float = spec(20.0, "drive phase current trip", "A", lo=0.0, hi=1000.0)
+    sample_age_max: float = spec(0.005, "oldest acceptable sensor sample", "s", lo=0.0, hi=10.0)
+    stuck_counter_cycles: int = spec(
+        5, "cycles a sequence counter may repeat before a trip", "cycles", lo=1, hi=1_000_000
     )
-    overrun_consecutive_max: int = spec(20, "consecutive overruns before a trip", lo=1)
-    command_hold_max: float = spec(600.0, "longest hold time a torque command may ask", "s", lo=0)
+    sensor_disagreement_max: float = spec(
+        4.0, "|estimate - torque sensor| trip (when the sensor is present)", "N m", lo=0.0, hi=1000.0
+    )
+    overrun_consecutive_max: int = spec(
+        20, "consecutive overruns before a trip", "cycles", lo=1, hi=1_000_000
+    )
+    command_hold_max: float = spec(
+        600.0, "longest hold time a torque command may ask", "s", lo=0, hi=86_400.0
+    )
+    sim_timing: Literal["widen", "strict"] = spec(
+        "widen",
+        "with the built-in simulator (--sim, --sim-thread), whose boards share this host's stalls: "
+        "widen: sample_age_max, stuck_counter_cycles, overrun_consecutive_max and drive.watchdog_ms "
+        "rise to cover the host's stalls (measured at start, runtime/host.py; up to 250 ms); "
+        "strict: the config's own. Never the physical limits, never on a real bus",
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -202,12 +225,12 @@ class DriveConfig:
 
     watchdog_ms: int = spec(20, "command watchdog the drive enforces", "ms", lo=1, hi=255)
     mode: Literal["torque", "current"] = spec("torque", "command the drive in torque or current")
-    enable_timeout: float = spec(0.2, "time allowed for the enable handshake", "s", lo=0.001)
+    enable_timeout: float = spec(0.2, "time allowed for the enable handshake", "s", lo=0.001, hi=10.0)
     safe_state: Literal["disable", "damping"] = spec(
         "disable", "what a trip does: zero torque and disable, or damp the motor"
     )
     damping_gain: float = spec(
-        2.0, "damping safe state: tau_m = -gain * omega_m (output side)", "N m s/rad", lo=0.0
+        2.0, "damping safe state: tau_m = -gain * omega_m (output side)", "N m s/rad", lo=0.0, hi=1000.0
     )
 
 
@@ -268,7 +291,11 @@ class ApiConfig:
 class RecordingConfig:
     """Where and how runs are recorded."""
 
-    directory: str = spec("runs", "recording directory; the API cannot write elsewhere")
+    directory: str = spec(
+        "",
+        "recording directory, absolute once the daemon starts (a relative one from its working "
+        "directory); empty: $XDG_DATA_HOME/sea-daemon/runs. The API cannot write elsewhere",
+    )
     buffer_cycles: int = spec(200_000, "bounded buffer between loop and writer", "cycles", lo=1000)
     can_log_format: Literal["blf", "asc", "log", "none"] = spec(
         "log", "raw CAN log format (python-can writers); none: off"
@@ -453,8 +480,21 @@ def _flow_depth(text: str) -> int:
     return deepest
 
 
+class NumberSafeLoader(yaml.SafeLoader):
+    """`yaml.SafeLoader` that also reads `1e6`, `2.5E-3` or `1e+6` as floats (YAML 1.2 does;
+    PyYAML's YAML 1.1 resolver wants a dot and a signed exponent and made `1e6` a string)."""
+
+
+NumberSafeLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
+
+
 def load_yaml(path: str | Path) -> Any:
-    """Read a YAML file with `yaml.safe_load` only, turning read and parse errors into ConfigError."""
+    """Read a YAML file with a safe loader only (plain data; `1e6` is a float), turning read and
+    parse errors into ConfigError."""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
@@ -469,7 +509,7 @@ def load_yaml(path: str | Path) -> Any:
         problem = f"not valid YAML: [ / {{ nested {depth} deep (at most {MAX_YAML_FLOW_DEPTH})"
         raise ConfigError([problem], str(p))
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=NumberSafeLoader)  # a SafeLoader subclass: plain data only
     except yaml.YAMLError as exc:
         raise ConfigError([f"not valid YAML: {exc}"], str(p)) from exc
     except Exception as exc:
@@ -526,28 +566,49 @@ SHARED_MACHINE_OVERRIDES: dict[str, Any] = {
     "loop.realtime.mlockall": False,
     "loop.realtime.cpu_dma_latency_us": -1,  # idle CPUs polling is not for a shared machine
     "loop.realtime.idle_poll": "off",
+    "loop.realtime.stall_probe_s": 0.0,  # known to stall: no second spent measuring it per start
 }
 
 
-def schema_rows(cls: type[Any] = Config, prefix: str = "") -> list[tuple[str, str, str, str, str]]:
-    """(key, type, default, unit/range, doc) for every leaf field: the documented schema."""
-    rows: list[tuple[str, str, str, str, str]] = []
+def schema_entries(cls: type[Any] = Config, prefix: str = "") -> list[dict[str, Any]]:
+    """{key, type, default, unit, lo, hi, doc} for every leaf field, values as plain data: the
+    documented schema for a script (`sea config --schema --json`)."""
+    entries: list[dict[str, Any]] = []
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         tp = hints[f.name]
         key = f"{prefix}{f.name}"
         if dataclasses.is_dataclass(tp):
-            rows.extend(schema_rows(tp, key + "."))  # type: ignore[arg-type]
+            entries.extend(schema_entries(tp, key + "."))  # type: ignore[arg-type]
             continue
         if f.default is not dataclasses.MISSING:
             default: Any = f.default
         else:
             default = f.default_factory()  # type: ignore[operator]
-        lo, hi, unit = f.metadata.get("lo"), f.metadata.get("hi"), f.metadata.get("unit", "")
+        meta = f.metadata
+        entries.append(
+            {
+                "key": key,
+                "type": _type_name(tp),
+                "default": default,
+                "unit": meta.get("unit", ""),
+                "lo": meta.get("lo"),
+                "hi": meta.get("hi"),
+                "doc": meta["doc"],
+            }
+        )
+    return entries
+
+
+def schema_rows(cls: type[Any] = Config, prefix: str = "") -> list[tuple[str, str, str, str, str]]:
+    """(key, type, default, unit/range, doc) for every leaf field: the documented schema."""
+    rows: list[tuple[str, str, str, str, str]] = []
+    for e in schema_entries(cls, prefix):
+        lo, hi = e["lo"], e["hi"]
         rng = ""
         if lo is not None or hi is not None:
             rng = f"[{'' if lo is None else lo}, {'' if hi is None else hi}]"
-        rows.append((key, _type_name(tp), repr(default), f"{unit} {rng}".strip(), f.metadata["doc"]))
+        rows.append((e["key"], e["type"], repr(e["default"]), f"{e['unit']} {rng}".strip(), e["doc"]))
     return rows
 
 

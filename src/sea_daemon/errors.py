@@ -13,6 +13,14 @@ class SeaError(Exception):
     exit_code = 1
 
 
+class UsageError(SeaError, ValueError):
+    """A command line argparse could not judge alone was wrong (`sea set kp abc`): exit 2, as
+    argparse's own usage errors, and found before anything connects to the daemon."""
+
+    exit_code = 2  # argparse's exit code for a bad command line
+    code = "usage"
+
+
 class ConfigError(SeaError, ValueError):
     """A configuration, profile or calibration file is invalid; carries every problem found."""
 

@@ -1,8 +1,9 @@
-"""Config, profile, fault-plan and calibration files are parsed with `yaml.safe_load` only.
+"""Config, profile, fault-plan and calibration files are parsed by one safe loader only.
 
-A grep over the package finds every YAML parse call and every Loader argument; the behaviour
-tests give each file loader a document with Python tags (which a full or unsafe loader would
-turn into a call of os.system) and expect a ConfigError and no side effect.
+A grep over the package finds every YAML parse call and every Loader argument: one call, in
+`config.load_yaml`, with `config.NumberSafeLoader` (a `yaml.SafeLoader` that also reads `1e6` as
+a number); the behaviour tests give each file loader a document with Python tags (which a full or
+unsafe loader would turn into a call of os.system) and expect a ConfigError and no side effect.
 """
 
 from __future__ import annotations
@@ -13,9 +14,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import yaml
 
 import sea_daemon
-from sea_daemon.config import load_config, load_yaml
+from sea_daemon.config import NumberSafeLoader, load_config, load_yaml
 from sea_daemon.errors import ConfigError
 from sea_daemon.profiles import load_profile
 from sea_daemon.sim.faults import FaultPlan
@@ -23,6 +25,8 @@ from sea_daemon.sim.faults import FaultPlan
 PACKAGE = Path(sea_daemon.__file__).parent
 PARSE_CALL = re.compile(r"\byaml\s*\.\s*(\w*load\w*|parse|compose\w*|scan)\s*\(")
 UNSAFE = re.compile(r"\b(Unsafe|Full)?Loader\b|\bunsafe_load\b|\bfull_load\b|yaml\.CLoader")
+#: The one Loader argument allowed: config.load_yaml's, with the SafeLoader subclass.
+THE_SAFE_CALL = "yaml.load(text, Loader=NumberSafeLoader)"
 
 
 def _sources() -> list[Path]:
@@ -36,8 +40,10 @@ def test_the_only_yaml_parse_call_in_the_package_is_safe_load() -> None:
         for m in PARSE_CALL.finditer(path.read_text(encoding="utf-8"))
     ]
     assert calls, "the grep found no YAML parse call at all: the pattern is broken"
-    assert {name for _, name in calls} == {"safe_load"}, calls
-    assert [where for where, _ in calls] == ["config.py"], calls  # one place: config.load_yaml
+    assert calls == [("config.py", "load")], calls  # one place: config.load_yaml
+    assert THE_SAFE_CALL in (PACKAGE / "config.py").read_text(encoding="utf-8")
+    assert NumberSafeLoader.__mro__[1] is yaml.SafeLoader  # safe, and nothing but safe beneath
+    assert not issubclass(NumberSafeLoader, yaml.FullLoader | yaml.UnsafeLoader | yaml.Loader)
 
 
 def test_no_loader_argument_or_unsafe_loader_anywhere_in_the_package() -> None:
@@ -45,7 +51,7 @@ def test_no_loader_argument_or_unsafe_loader_anywhere_in_the_package() -> None:
         f"{path.relative_to(PACKAGE)}:{n}: {line.strip()}"
         for path in _sources()
         for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1)
-        if UNSAFE.search(line)
+        if UNSAFE.search(line) and THE_SAFE_CALL not in line
     ]
     assert not hits, hits
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 import pytest
@@ -13,6 +14,7 @@ from sea_daemon.profiles import profile_from_mapping
 from sea_daemon.protocol.messages import DriveState, FaultCode
 from sea_daemon.service.lockstep import Lockstep
 from sea_daemon.sim.faults import (
+    BoardName,
     BusSilence,
     DriveFault,
     FaultPlan,
@@ -110,6 +112,35 @@ def test_drive_fault_trips_and_needs_the_cause_gone() -> None:
         dut.engine.do_clear(dut.now)
         dut.run_for(0.05)
         assert dut.sim.snapshot().drive_state == DriveState.DISABLED
+
+
+@pytest.mark.parametrize(
+    ("board", "named"), [("spring", "the spring encoder's"), ("tsensor", "the torque sensor's")]
+)
+def test_a_stuck_counter_trip_names_the_board(board: BoardName, named: str) -> None:
+    with _trip_case((FreezeSensor(board, t0=0.3, t1=0.5),), TripReason.SEQUENCE_STUCK) as dut:
+        assert dut.engine.trip_detail.startswith(f"{named} sequence counter repeated for 5 cycles")
+
+
+def test_a_drive_fault_trip_names_the_fault_code() -> None:
+    with _trip_case((DriveFault(FaultCode.WATCHDOG, t0=0.3, t1=0.4),), TripReason.DRIVE_FAULT) as dut:
+        assert dut.engine.trip_detail == "drive reports fault 1 (WATCHDOG)"
+        with pytest.raises(
+            ValueError, match=r"trip DRIVE_FAULT is latched \(drive reports fault 1 \(WATCHDOG\)\)"
+        ):
+            dut.engine.do_set_torque(1.0, hold=1.0)(dut.now)
+
+
+def test_a_requested_disable_is_information_not_an_error(caplog: pytest.LogCaptureFixture) -> None:
+    with _ls() as dut:
+        dut.bring_up()
+        caplog.clear()
+        with caplog.at_level(logging.INFO, logger="sea_daemon"):  # an earlier test may have raised it
+            assert dut.engine.do_disable(dut.now) == "disabled"
+            dut.run_for(0.02)
+        assert dut.engine.actuator.state is Lifecycle.INACTIVE
+        assert any("disabled by request" in r.getMessage() for r in caplog.records)
+        assert [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING] == []
 
 
 def test_sensor_bias_trips_on_disagreement_with_the_torque_sensor() -> None:

@@ -26,10 +26,10 @@ import pytest
 from sea_daemon.client import Client
 from sea_daemon.config import SHARED_MACHINE_OVERRIDES, load_config, overrides_yaml
 from sea_daemon.errors import ApiError, SeaError
+from sea_daemon.paths import DEFAULT_CONFIG
 from sea_daemon.service.app import Daemon
 from sea_daemon.service.sockpath import send_estop_datagram
 
-ROOT = Path(__file__).resolve().parents[2]
 BOMB = {
     "segments": [{"type": "hold", "duration": 5e4}],
     "inject": {"theta_m": [{"type": "hold", "duration": 5e4, "value": 0}]},
@@ -59,7 +59,7 @@ def cleared(c: Client) -> bool:
 def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Daemon]:
     tmp = tmp_path_factory.mktemp("loopproc")
     cfg = load_config(
-        ROOT / "config" / "cpea.yaml",
+        DEFAULT_CONFIG,
         {**SHARED_MACHINE_OVERRIDES, "recording.directory": str(tmp / "runs"), "loop.process": True},
     )
     dut = Daemon(cfg, "sea_pipe", f"sea-loopproc-{os.getpid()}", sim=True, sim_process=True)

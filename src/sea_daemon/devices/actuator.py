@@ -28,6 +28,7 @@ from sea_daemon.protocol.messages import (
     Sync,
     Version,
     VersionReq,
+    fault_text,
 )
 
 log = logging.getLogger(__name__)
@@ -155,10 +156,10 @@ class Actuator:
         self.drive.on_status(msg, now)
         if msg.state != previous:
             log.info(
-                "drive state %s -> %s (fault %d)",
+                "drive state %s -> %s (fault %s)",
                 _state_name(previous),
                 _state_name(msg.state),
-                msg.fault_code,
+                fault_text(msg.fault_code),
             )
 
     def _on_estop(self, msg: Estop, now: float) -> None:
@@ -221,7 +222,7 @@ class Actuator:
                 self.state = Lifecycle.ACTIVE
                 log.info("actuator: active")
             elif self.drive.drive_state == _FAULT:
-                self._fail(f"drive refused to enable: fault {self.drive.fault_code}")
+                self._fail(f"drive refused to enable: fault {fault_text(self.drive.fault_code)}")
                 self.state = Lifecycle.INACTIVE
             elif now > self._deadline:
                 self.error = (
@@ -232,6 +233,8 @@ class Actuator:
                 self.state = Lifecycle.INACTIVE
         elif state is _ACTIVE and self.drive.drive_state != _ENABLED:
             self.error = f"drive left ENABLED: {_state_name(self.drive.drive_state)}"
+            if self.drive.drive_state == _FAULT:
+                self.error += f", fault {fault_text(self.drive.fault_code)}"
             self.deactivate(self.error)
 
     def _step_configuring(self, now: float) -> None:

@@ -46,6 +46,20 @@ class FaultCode(IntEnum):
     INTERNAL = 9
 
 
+def fault_name(code: int) -> str:
+    """The DBC's name of a drive fault code (`WATCHDOG`), `unknown` for one the table lacks."""
+    try:
+        return FaultCode(code).name
+    except ValueError:
+        return "unknown"
+
+
+def fault_text(code: int) -> str:
+    """A drive fault code with its name, `1 (WATCHDOG)`, for every message that shows one: a
+    bare number meant looking it up in the DBC."""
+    return f"{code} ({fault_name(code)})"
+
+
 class ActiveLimit(IntEnum):
     """Bits of DRIVE_STATUS.ActiveLimit."""
 

@@ -37,7 +37,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -46,7 +46,9 @@ from sea_daemon.control.law import Estimator, make_law
 from sea_daemon.control.safety import TripReason
 from sea_daemon.devices.actuator import Lifecycle
 from sea_daemon.errors import ApiError, ConfigError, SeaError
+from sea_daemon.paths import runs_dir
 from sea_daemon.profiles import ProfileMetrics, profile_from_mapping
+from sea_daemon.protocol.messages import DriveState, fault_name, fault_text
 from sea_daemon.runtime.loop import Distribution, FixedRateLoop
 from sea_daemon.runtime.rt import set_timer_slack
 from sea_daemon.service import wire
@@ -158,6 +160,13 @@ class _Answered(Exception):
     """Raised by an operation that already sent its own answer (and closed the connection)."""
 
 
+def _refuse_tripped(trip: int, snap: dict[str, Any]) -> NoReturn:
+    """Refuse a torque command while `trip` is latched: its name, and the loop's detail of it."""
+    detail = (snap.get("trip_detail") or "") if snap.get("trip_code") == trip else ""
+    why = f"trip {TripReason(trip).name} is latched" + (f" ({detail})" if detail else "")
+    raise ApiError("refused", f"{why}: clear it and enable first")
+
+
 class _Later(Exception):
     """Raised by an operation whose answer comes later (carries the Pending)."""
 
@@ -194,8 +203,12 @@ class ApiServer:
         self.link = link
         self.cfg = cfg
         self.path = socket_path or cfg.api.socket_path or default_socket_path()
+        # absolute from here on (a relative one is the working directory's now), and in status
+        self.runs_dir = runs_dir(cfg.recording.directory)
         self.can_ring = link.can_ring
         self.calibration_id = calibration_id
+        # which timing limits hold and why (runtime.host; the daemon sets it at start)
+        self.limits_in_force: dict[str, Any] = {}
         # Python work only in the gaps between the loop's cycles (FixedRateLoop.give_way);
         # loop_guard_s 0 turns it off (the benchmark flips it to measure both ways)
         self.loop = loop
@@ -661,6 +674,9 @@ class ApiServer:
         if op == "auth":
             return self._auth(args["token"], client)
         if op == "status":
+            # the loop's news already sent (a trip, an e-stop's event) first: a status asked
+            # right after an e-stop must show it, not a snapshot from before it
+            self.link.pump()
             waiting = self.link.refresh()
             if waiting is None:
                 return self.status()
@@ -753,11 +769,20 @@ class ApiServer:
             trip = int(snap.get("trip_code", 0))
             lifecycle = Lifecycle(snap.get("lifecycle", Lifecycle.UNCONFIGURED.value))
         if trip:
-            detail = self.link.snapshot().get("trip_detail") or ""
-            why = f"trip {TripReason(trip).name} is latched" + (f" ({detail})" if detail else "")
-            raise ApiError("refused", f"{why}: clear it and enable first")
+            snap = self.link.snapshot()
+            if snap.get("trip_code") != trip:
+                # the trip is newer than the loop's state held here: answer once the loop has
+                # said what tripped (an e-stop then `sea run` at once named no detail)
+                req = self.link.request("snapshot")
+                deadline = time.monotonic() + ENGINE_REPLY_TIMEOUT_S
+                raise _Later(Pending(None, deadline, req, lambda fresh: _refuse_tripped(trip, fresh)))
+            _refuse_tripped(trip, snap)
         if lifecycle is not Lifecycle.ACTIVE:
-            raise ApiError("refused", f"actuator is {lifecycle.value}: enable it first")
+            snap = self.link.snapshot()
+            why = ""
+            if snap.get("drive_state") == DriveState.FAULT.name:  # a fault no trip latched (yet)
+                why = f" (the drive reports fault {fault_text(int(snap.get('drive_fault') or 0))})"
+            raise ApiError("refused", f"actuator is {lifecycle.value}{why}: enable it first")
 
     def _run_profile(self, args: dict[str, Any]) -> Any:
         rate_hz = self.link.rate_hz
@@ -830,7 +855,7 @@ class ApiServer:
         if self.recorder is not None:
             raise ApiError("busy", f"already recording to {self.recorder.directory}")
         run_name = name or f"run-{_stamp()}"
-        directory = run_directory(self.cfg.recording.directory, run_name)
+        directory = run_directory(self.runs_dir, run_name)
         link = self.link
         info = link.info
         params = link.coeffs.params
@@ -930,6 +955,7 @@ class ApiServer:
             "enabled": lifecycle == Lifecycle.ACTIVE.value,
             "drive_state": loop_state.get("drive_state"),
             "drive_fault": loop_state.get("drive_fault"),
+            "drive_fault_name": fault_name(int(loop_state.get("drive_fault") or 0)),
             "active_limit": loop_state.get("active_limit"),
             "trip": trip,
             "trip_code": trip_code,
@@ -949,6 +975,7 @@ class ApiServer:
             if self.recorder is None
             else {**self.recorder.summary(), "stopping": self._stopping is not None},
             "last_recording": self.last_recording or None,
+            "directories": {"recordings": str(self.runs_dir)},
             "torque_sensor": loop_state.get("torque_sensor"),
             "events": loop_state.get("events", []),
             "frames": loop_state.get("frames", {}),
@@ -994,6 +1021,7 @@ class ApiServer:
                 "can_size": link.can_ring.ring.size,
             },
             "service": loop_state.get("service", {}),
+            "limits_in_force": self.limits_in_force,
         }
         counters = loop_state.get("loop", {})
         lat, work = self._loop_dists()

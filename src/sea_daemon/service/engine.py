@@ -49,7 +49,7 @@ from sea_daemon.control.safety import (
 from sea_daemon.devices.actuator import Actuator, Lifecycle
 from sea_daemon.errors import BusError
 from sea_daemon.protocol.codec import Codec
-from sea_daemon.protocol.messages import DriveState, EstopReason
+from sea_daemon.protocol.messages import DriveState, EstopReason, fault_text
 from sea_daemon.runtime.loop import LoopStats
 from sea_daemon.service.shm import ShmRing
 from sea_daemon.service.telemetry import TelemetryRing
@@ -600,7 +600,9 @@ class Engine:
         elif self._drive_clear_until is not None and now > self._drive_clear_until:
             self._drive_clear_until = None
             code = self.actuator.drive.fault_code
-            self._event(now, f"cannot clear DRIVE_FAULT: the drive stays in fault {code} (cause present)")
+            self._event(
+                now, f"cannot clear DRIVE_FAULT: the drive stays in fault {fault_text(code)} (cause present)"
+            )
 
     def do_set_torque(self, value: float, hold: float) -> Callable[[float], str]:
         """Build an action: hold `value` [N m] for `hold` [s], then zero."""
@@ -651,8 +653,16 @@ class Engine:
         if latched is not None:
             detail = f" ({self.trip_detail})" if self.trip_detail else ""
             raise ValueError(f"trip {latched.name} is latched{detail}: clear it and enable first")
-        if self.actuator.state is not Lifecycle.ACTIVE:
-            raise ValueError(f"actuator is {self.actuator.state.value}: enable it first")
+        state = self.actuator.state
+        if state is not Lifecycle.ACTIVE:
+            drive = self.actuator.drive
+            # the cycle a drive fault arrives, the actuator drops out before the trip latches
+            why = (
+                f" (the drive reports fault {fault_text(drive.fault_code)})"
+                if drive.drive_state == _DRIVE_FAULT
+                else ""
+            )
+            raise ValueError(f"actuator is {state.value}{why}: enable it first")
 
     def do_set_coeffs(self, coeffs: LawCoeffs) -> Callable[[float], str]:
         """Build an action that swaps in law coefficients designed elsewhere (the service
@@ -691,9 +701,10 @@ def _trip_text(reason: TripReason, engine: Engine) -> str:
     texts = {
         TripReason.SAMPLE_STALE: f"sensor sample ages {_ages(x.ages)} exceed {lim.age_max[0] * 1e3:.1f} ms",
         TripReason.SEQUENCE_STUCK: (
-            f"a sequence counter repeated for {lim.seq_stuck_cycles} cycles (frozen sensor)"
+            f"{_stuck_counters(engine.safety.seq_same, lim.seq_stuck_cycles)} repeated for "
+            f"{lim.seq_stuck_cycles} cycles (frozen sensor)"
         ),
-        TripReason.DRIVE_FAULT: f"drive reports fault code {engine.actuator.drive.fault_code}",
+        TripReason.DRIVE_FAULT: f"drive reports fault {fault_text(engine.actuator.drive.fault_code)}",
         TripReason.BUS_ERROR: f"bus error: {engine.bus_error}",
         TripReason.SPRING_DEFLECTION_LIMIT: f"|theta_s| = {abs(x.theta_s):.5f} rad > {lim.theta_s_max} rad",
         TripReason.MOTOR_VELOCITY_LIMIT: (
@@ -704,6 +715,21 @@ def _trip_text(reason: TripReason, engine: Engine) -> str:
         TripReason.LOOP_OVERRUNS: f"{lim.overrun_max} consecutive loop overruns",
     }
     return texts.get(reason, reason.name)
+
+
+#: The boards whose sequence counters the supervisor watches, in `Engine.cycle`'s order.
+SEQ_SOURCES = ("drive", "spring encoder", "torque sensor")
+
+
+def _stuck_counters(seq_same: tuple[int, ...], cycles: int) -> str:
+    """Which counters repeated `cycles` times: `the spring encoder's sequence counter`, or
+    `the sequence counters of the drive and the torque sensor`."""
+    names = [name for name, same in zip(SEQ_SOURCES, seq_same, strict=False) if same >= cycles]
+    if len(names) == 1:
+        return f"the {names[0]}'s sequence counter"
+    if names:
+        return "the sequence counters of the " + " and the ".join(names)
+    return "a sequence counter"
 
 
 def _ages(ages: tuple[float, ...]) -> str:
