@@ -14,7 +14,7 @@ SIGKILL run `sea sim` and `sea daemon` as separate processes on python-can's udp
 inside a private network namespace (`unshare --net`, loopback only, root). Real-time rows put
 the bound their test asserts in the table, not the noisy number of one run (printed with -v).
 tests/campaign/test_fault_campaign.py runs each row as a test and compares this table with
-docs/fault-campaign.md (the README's table).
+docs/fault-campaign.md (linked from docs/reliability.md).
 """
 
 from __future__ import annotations
@@ -734,7 +734,7 @@ ROWS: dict[str, Callable[[], Outcome]] = {
 
 
 def render(outcomes: list[Outcome]) -> str:
-    """docs/fault-campaign.md: a short preamble and the table (the README's fragment)."""
+    """docs/fault-campaign.md: a short preamble and the table."""
     lines = [
         "# Fault campaign",
         "",

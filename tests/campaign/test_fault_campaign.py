@@ -2,7 +2,7 @@
 
 Each test runs its row and asserts what the row's cells claim (trip reason, time to safe
 state, data kept); the last test renders the table from the rows of this run and compares it
-with docs/fault-campaign.md, the README's fragment (regenerate with
+with docs/fault-campaign.md, linked from docs/reliability.md (regenerate with
 `python tools/fault_campaign.py --write`).
 """
 
@@ -174,11 +174,12 @@ def test_the_table_in_docs_matches_this_run() -> None:
     )
 
 
-def test_the_readme_shows_the_table_in_docs() -> None:
-    """The README's fault-campaign table is docs/fault-campaign.md's, row for row."""
+def test_the_reliability_page_links_the_table() -> None:
+    """The table lives only in docs/fault-campaign.md; docs/reliability.md (linked from the
+    README) points readers at it instead of holding a copy that could go stale."""
     doc_rows = [line for line in fc.DOC.read_text().splitlines() if line.startswith("|")]
+    page = (fc.DOC.parent / "reliability.md").read_text()
     readme = (fc.DOC.parent.parent / "README.md").read_text()
-    missing = [row for row in doc_rows if row not in readme]
-    assert doc_rows and not missing, (
-        f"README.md lacks {len(missing)} table rows: paste docs/fault-campaign.md's"
-    )
+    assert doc_rows, "docs/fault-campaign.md has no table"
+    assert "](fault-campaign.md)" in page, "docs/reliability.md does not link fault-campaign.md"
+    assert "](docs/reliability.md)" in readme, "README.md does not link docs/reliability.md"
