@@ -11,9 +11,8 @@ import numpy as np
 import pytest
 
 from sea_daemon.errors import ConfigError
+from sea_daemon.paths import PROFILES
 from sea_daemon.profiles import ProfileMetrics, load_profile, profile_from_mapping
-
-PROFILES = Path(__file__).resolve().parents[1] / "config" / "profiles"
 
 
 @pytest.mark.parametrize("path", sorted(PROFILES.glob("*.yaml")), ids=lambda p: p.stem)

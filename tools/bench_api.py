@@ -37,6 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 from sea_daemon.client import Client, DaemonNotRunning  # noqa: E402
+from sea_daemon.paths import DEFAULT_CONFIG  # noqa: E402
 
 #: A flooding client: connect, then send one request and read its answer, back to back, until
 #: the deadline; print the number of answers. No imports beyond the standard library.
@@ -67,7 +68,7 @@ LOOP_FIELDS = ["cycle", "lateness_us", "work_us"]
 
 def _config(workdir: Path, rate_hz: float) -> Path:
     """The shipped config with the loop rate set and recordings kept in `workdir`."""
-    data = yaml.safe_load((ROOT / "config" / "cpea.yaml").read_text()) or {}
+    data = yaml.safe_load((DEFAULT_CONFIG).read_text()) or {}
     data.setdefault("loop", {})["rate_hz"] = rate_hz
     data.setdefault("recording", {})["directory"] = str(workdir / "runs")
     data.setdefault("api", {})["max_clients"] = 64

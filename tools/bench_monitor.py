@@ -36,6 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 from sea_daemon.client import Client, DaemonNotRunning  # noqa: E402
+from sea_daemon.paths import DEFAULT_CONFIG  # noqa: E402
 
 TICK = os.sysconf("SC_CLK_TCK")
 #: Output table: heading and width of each column.
@@ -61,7 +62,7 @@ def cpu_seconds(pid: int) -> float:
 
 def write_config(tmp: Path, loop_rate: float) -> Path:
     """The repository's config with a lenient safety set-up for a shared machine (as the tests)."""
-    cfg: dict[str, Any] = yaml.safe_load((ROOT / "config" / "cpea.yaml").read_text())
+    cfg: dict[str, Any] = yaml.safe_load((DEFAULT_CONFIG).read_text())
     cfg["loop"]["rate_hz"] = loop_rate
     cfg["control"]["estimator"] = "dfm"
     cfg["limits"].update(

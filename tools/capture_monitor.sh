@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Capture a screen of `sea monitor` for the README: the simulated daemon runs the 6 N m step
+# Capture a screen of `sea monitor` for docs/dashboard.md: the simulated daemon runs the 6 N m step
 # profile while the dashboard runs in a detached tmux pane; the pane is saved as plain text.
 #   tools/capture_monitor.sh [OUT.txt] [SECONDS_INTO_THE_PROFILE]   (needs tmux)
 set -euo pipefail
@@ -18,11 +18,12 @@ cleanup() {
     rm -rf "$tmp"
 }
 trap cleanup EXIT
-# the repository's config, DFM and the lenient timing limits the tests use on a shared machine
+# the shipped config, DFM and the lenient timing limits the tests use on a shared machine
 "$py" - "$tmp" <<'EOF'
 import sys, yaml
+from sea_daemon.paths import DEFAULT_CONFIG
 tmp = sys.argv[1]
-cfg = yaml.safe_load(open("config/cpea.yaml"))
+cfg = yaml.safe_load(open(DEFAULT_CONFIG))
 cfg["loop"]["rate_hz"] = 500
 cfg["loop"]["realtime"].update({"sched_fifo_priority": 0, "mlockall": False})
 cfg["control"]["estimator"] = "dfm"
@@ -58,7 +59,7 @@ with Client(sock) as c:
         c.call("clear")
         time.sleep(0.5)
 EOF
-"$py" -m sea_daemon.cli run config/profiles/step6nm.yaml --record --socket "$sock" >/dev/null 2>&1 &
+"$py" -m sea_daemon.cli run step6nm --record --socket "$sock" >/dev/null 2>&1 &
 sleep "$at"
 tmux -L "$server" capture-pane -p -t cap | sed -e 's/[[:space:]]*$//' >"$out"
 echo "captured $(wc -l <"$out") lines to $out"

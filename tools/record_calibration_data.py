@@ -1,7 +1,7 @@
 """Record the simulated bench data the pure calibration-fit tests run on (run once, commit).
 
 Runs the calibration's own profiles (tare, one ramp cycle, the excitation at +-preload) through
-the daemon's engine against the simulated SEA in lockstep, from config/sim-miscalibrated.yaml,
+the daemon's engine against the simulated SEA in lockstep, from the shipped sim-miscalibrated.yaml,
 and stores the measured columns exactly (encoder and sensor readings as integer counts) in
 tests/data/calibration/sim_bench.npz with the simulator's true parameters as metadata.
 
@@ -29,6 +29,7 @@ from sea_daemon.calibration.routine import (
 )
 from sea_daemon.config import load_config, to_mapping
 from sea_daemon.control.model import motor_encoder_step, spring_encoder_step
+from sea_daemon.paths import SIM_CONFIG
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -36,7 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def main() -> int:
     """Record and write the data set."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--config", default=str(ROOT / "config" / "sim-miscalibrated.yaml"))
+    ap.add_argument("--config", default=str(SIM_CONFIG))
     ap.add_argument("--out", default=str(ROOT / "tests" / "data" / "calibration" / "sim_bench.npz"))
     args = ap.parse_args()
     cfg = load_config(args.config)

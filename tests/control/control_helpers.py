@@ -35,7 +35,7 @@ class Recording:
 def bench_recording() -> Recording:
     """9 sines (0.2/0.5/1 Hz x 2/4/6 Nm), DFM feedback with feed-forward, 1 kHz, 2000-count
     motor encoder, 19-bit spring encoder, +-1 Nm direction-dependent DFM offset; each run lasts
-    one reference period after 1 s of settling (the TFOB-NOTES reference experiment)."""
+    one reference period after 1 s of settling (the docs/tfob-notes.md reference experiment)."""
     c = make_law(LawParams(dt=DT, estimator=Estimator.DFM, omega_q=2.0 * math.pi * 5.0))
     runs = []
     for f in REF_FREQS_HZ:

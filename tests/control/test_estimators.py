@@ -152,7 +152,7 @@ def test_offline_tfob_reproduces_law_output(bench_recording: Recording) -> None:
 
 
 def test_tfob_beats_dfm_with_direction_dependent_offset(bench_recording: Recording) -> None:
-    """TFOB-NOTES reference table: DFM about 0.94 Nm, TFOB at 5 Hz about 0.23 Nm."""
+    """docs/tfob-notes.md reference table: DFM about 0.94 Nm, TFOB at 5 Hz about 0.23 Nm."""
     dfm_rmse = bench_recording.rmse("tau_dfm")
     tfob_rmse = bench_recording.rmse("tau_tfob")
     assert dfm_rmse == pytest.approx(0.94, abs=0.05)

@@ -39,7 +39,7 @@ def test_closed_loop_dc_gain_feedforward(ff: bool, expected: float) -> None:
 
 
 def test_step_with_offset_dfm_keeps_error_tfob_settles() -> None:
-    """TFOB-NOTES: DFM keeps about Kp/(1+Kp) x offset; TFOB at 1 Hz and above settles to zero."""
+    """docs/tfob-notes.md: DFM keeps about Kp/(1+Kp) x offset; TFOB at 1 Hz and above settles to zero."""
     errs = {}
     for est, fq in [(Estimator.DFM, 5.0), (Estimator.TFOB, 1.0), (Estimator.TFOB, 5.0)]:
         c = make_law(LawParams(estimator=est, omega_q=2 * math.pi * fq))

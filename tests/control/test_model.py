@@ -1,4 +1,4 @@
-"""Tests of the plant model and the analytic closed-loop claims of TFOB-NOTES."""
+"""Tests of the plant model and the analytic closed-loop claims of docs/tfob-notes.md."""
 
 from __future__ import annotations
 

@@ -35,9 +35,9 @@ from sea_daemon.control.reference import (
     segment_bound,
     sine_segment,
 )
+from sea_daemon.paths import PROFILES
 from sea_daemon.profiles import Profile, load_profile, profile_from_mapping
 
-PROFILES = Path(__file__).resolve().parents[2] / "config" / "profiles"
 DT = 1e-3
 
 

@@ -18,6 +18,7 @@ import yaml
 
 from sea_daemon.config import SHARED_MACHINE_OVERRIDES, load_config
 from sea_daemon.monitor.state import TELEMETRY_FIELDS, MonitorState
+from sea_daemon.paths import DEFAULT_CONFIG
 from sea_daemon.runtime.loop import LoopStats
 from sea_daemon.service import wire
 from sea_daemon.service.api import ApiServer
@@ -68,7 +69,7 @@ class SimSnapshot:
 
 def sim_snapshot(tmp: Path) -> Iterator[SimSnapshot]:
     """A configured, enabled simulated SEA, its status server (not serving) and a monitor state."""
-    cfg = load_config(ROOT / "config" / "cpea.yaml", overrides={**LENIENT, "recording.directory": str(tmp)})
+    cfg = load_config(DEFAULT_CONFIG, overrides={**LENIENT, "recording.directory": str(tmp)})
     with Lockstep(cfg) as ls:
         ls.engine.loop_stats = LoopStats(4096)
         ls.bring_up(enable=True)
@@ -245,8 +246,8 @@ def red_text(screen_with_escapes: str) -> list[str]:
 
 
 def write_daemon_config(tmp: Path, overrides: dict[str, Any] | None = None) -> Path:
-    """config/cpea.yaml with the lenient overrides, as a file for `sea daemon --config`."""
-    cfg: dict[str, Any] = yaml.safe_load((ROOT / "config" / "cpea.yaml").read_text())
+    """The shipped cpea.yaml with the lenient overrides, as a file for `sea daemon --config`."""
+    cfg: dict[str, Any] = yaml.safe_load(DEFAULT_CONFIG.read_text())
     for key, value in {**LENIENT, "recording.directory": str(tmp / "runs"), **(overrides or {})}.items():
         node = cfg
         *path, leaf = key.split(".")

@@ -23,13 +23,13 @@ import pytest
 from sea_daemon.client import Client, DaemonNotRunning
 from sea_daemon.config import SHARED_MACHINE_OVERRIDES, load_config, load_yaml
 from sea_daemon.errors import ApiError, ConfigError
+from sea_daemon.paths import PROFILES
 from sea_daemon.report import analyse, load_run
 from sea_daemon.service.api import TELEMETRY_BACKLOG_MAX, ApiServer
 from sea_daemon.service.app import Daemon
 from sea_daemon.service.lockstep import Lockstep
 from sea_daemon.service.telemetry import FIELDS
 
-PROFILES = Path(__file__).resolve().parents[2] / "config" / "profiles"
 TOKEN = "test-token-0123456789abcdef"
 SOFT_RT = {**SHARED_MACHINE_OVERRIDES, "control.estimator": "dfm"}
 

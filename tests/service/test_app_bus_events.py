@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Iterator
-from pathlib import Path
 from typing import Any
 
 import can
@@ -21,9 +20,8 @@ from sea_daemon.canbus import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED
 from sea_daemon.client import Client
 from sea_daemon.config import load_config
 from sea_daemon.errors import ApiError
+from sea_daemon.paths import DEFAULT_CONFIG
 from sea_daemon.service.app import Daemon
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def wait(cond: Callable[[], Any], timeout: float = 5.0) -> Any:
@@ -39,7 +37,7 @@ def wait(cond: Callable[[], Any], timeout: float = 5.0) -> Any:
 @pytest.fixture(scope="module")
 def bench(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Client, can.BusABC]]:
     cfg = load_config(
-        ROOT / "config" / "cpea.yaml",
+        DEFAULT_CONFIG,
         {
             "loop.rate_hz": 200.0,
             "control.kp": 0.1,

@@ -9,17 +9,16 @@ from pathlib import Path
 import pytest
 
 from sea_daemon.config import SHARED_MACHINE_OVERRIDES, load_config
+from sea_daemon.paths import DEFAULT_CONFIG
 from sea_daemon.runtime.rt import CPU_DMA_LATENCY, effective_cpu_latency_us
 from sea_daemon.service.app import Daemon
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.skipif(not os.access(CPU_DMA_LATENCY, os.W_OK), reason=f"{CPU_DMA_LATENCY} not writable")
 def test_daemon_holds_the_cpu_latency_request_while_running(tmp_path: Path) -> None:
     before = effective_cpu_latency_us()
     overrides = {**SHARED_MACHINE_OVERRIDES, "loop.realtime.cpu_dma_latency_us": 0}
-    cfg = load_config(ROOT / "config" / "cpea.yaml", overrides)
+    cfg = load_config(DEFAULT_CONFIG, overrides)
     daemon = Daemon(
         cfg, "loopback", f"sea-rt-{os.getpid()}", sim=True, socket_path=str(tmp_path / "s"), loop_process=True
     )

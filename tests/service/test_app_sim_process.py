@@ -21,11 +21,11 @@ import pytest
 from sea_daemon.client import Client
 from sea_daemon.config import load_config
 from sea_daemon.errors import DeviceError
+from sea_daemon.paths import DEFAULT_CONFIG
 from sea_daemon.pipebus import peer_present
 from sea_daemon.service.app import Daemon
 
-ROOT = Path(__file__).resolve().parents[2]
-#: Soft limits: this machine stalls 7 to 75 ms now and then (MACHINE-NOTES); these tests are
+#: Soft limits: this machine stalls 7 to 75 ms now and then (docs/performance.md); these tests are
 #: about where the simulator runs, not about the supervisor.
 SOFT = {
     "loop.rate_hz": 500.0,
@@ -60,7 +60,7 @@ def alive(pid: int) -> bool:
 
 
 def test_child_simulator_controls_the_plant_and_goes_with_stop(tmp_path: Path) -> None:
-    cfg = load_config(ROOT / "config" / "cpea.yaml", SOFT)
+    cfg = load_config(DEFAULT_CONFIG, SOFT)
     channel = f"sea-simproc-{os.getpid()}"
     daemon = Daemon(cfg, "loopback", channel, sim=True, sim_process=True, socket_path=str(tmp_path / "s"))
     daemon.start()
@@ -92,7 +92,7 @@ def test_child_gets_fifo_one_below_the_loop(tmp_path: Path) -> None:
         pytest.skip("SCHED_FIFO not permitted here")
     overrides = dict(SOFT)
     overrides["loop.realtime.sched_fifo_priority"] = 30
-    cfg = load_config(ROOT / "config" / "cpea.yaml", overrides)
+    cfg = load_config(DEFAULT_CONFIG, overrides)
     daemon = Daemon(cfg, "loopback", f"sea-simproc-rt-{os.getpid()}", sim=True, sim_process=True)
     daemon.socket_path = str(tmp_path / "s")
     daemon.start()
@@ -109,7 +109,7 @@ def test_child_gets_fifo_one_below_the_loop(tmp_path: Path) -> None:
 def test_a_simulator_that_cannot_start_is_a_clear_error(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    cfg = load_config(ROOT / "config" / "cpea.yaml", SOFT)
+    cfg = load_config(DEFAULT_CONFIG, SOFT)
     monkeypatch.setattr(sys, "executable", "/bin/false")
     daemon = Daemon(
         cfg, "loopback", f"sea-simproc-bad-{os.getpid()}", sim=True, sim_process=True, loop_process=False

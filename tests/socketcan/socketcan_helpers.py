@@ -27,9 +27,10 @@ import yaml
 from sea_daemon.client import Client
 from sea_daemon.config import load_config, load_yaml
 from sea_daemon.errors import ApiError
+from sea_daemon.paths import DEFAULT_CONFIG
 
 REPO = Path(__file__).resolve().parents[2]
-BASE_CONFIG = REPO / "config" / "cpea.yaml"
+BASE_CONFIG = DEFAULT_CONFIG
 DBC = REPO / "firmware_protocol" / "sea.dbc"
 GUEST = os.environ.get("SEA_VM_GUEST") == "1"
 #: Emulated (TCG) guests are slow: start-up and round trips get generous timeouts there.
@@ -72,7 +73,7 @@ def set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
 
 
 def write_config(path: Path, overrides: Mapping[str, Any]) -> Path:
-    """config/cpea.yaml with dotted `overrides`, written to `path` and validated."""
+    """The shipped cpea.yaml with dotted `overrides`, written to `path` and validated."""
     data = load_yaml(BASE_CONFIG)
     for key, value in overrides.items():
         set_dotted(data, key, value)
@@ -293,7 +294,7 @@ def ip_link(channel: str, state: str) -> None:
 
 
 def time_scaled(s: float) -> dict[str, Any]:
-    """config/cpea.yaml slowed down `s` times, exactly: the same closed loop in slow motion.
+    """The shipped cpea.yaml slowed down `s` times, exactly: the same closed loop in slow motion.
 
     Inertias x s^2 and dampings x s (spring unchanged) divide every mode's frequency by s; the
     loop rate, filter bandwidths and rate limits are divided by s, derivative gains and time
@@ -333,7 +334,7 @@ def time_scaled(s: float) -> dict[str, Any]:
 
 
 def bench_overrides(folder: Path, **extra: Any) -> dict[str, Any]:
-    """The config of the two-process bench: config/cpea.yaml, in slow motion in the guest.
+    """The config of the two-process bench: the shipped cpea.yaml, in slow motion in the guest.
 
     Under QEMU's software emulation (TCG) Python runs about 20 times slower (measured: a pure
     loop 18x, a lockstep engine+simulator cycle 2.3 ms against 0.12 ms natively) and the daemon's

@@ -255,7 +255,7 @@ is {r.tuning.kick_limit_hz:.2f} Hz. Chosen: **{r.tuning.omega_q_hz:.2f} Hz**, pr
 {r.tuning.predicted_rmse:.3f} N m (at the configured {r.tuning.nominal_hz:g} Hz:
 {r.tuning.predicted_rmse_nominal:.3f} N m; plain DFM {r.tuning.predicted_dfm_rmse:.3f} N m). The
 paper's infinity-norm curves are plotted for H measured and from resolutions; read literally they
-have no interior optimum (TFOB-NOTES pitfall 4).
+have no interior optimum (docs/tfob-notes.md, pitfall 4).
 
 ## Warnings
 

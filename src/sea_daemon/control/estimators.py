@@ -3,7 +3,7 @@
 * DFM: ``tau_dfm = K_s^n theta_s - offset`` (+ optional correction hook, e.g. a lookup table
   fitted against a torque sensor).
 * mDOB: ``tau_mdob = Q tau_m - Q (J s + B) omega_m``: spring torque = motor torque minus what
-  the motor inertia and damping absorb (the physically right sign, TFOB-NOTES). ``Q (J s + B)``
+  the motor inertia and damping absorb (the physically right sign, docs/tfob-notes.md). ``Q (J s + B)``
   is proper, so omega is differentiated only once (inside the filter), never twice.
 * TFOB: ``tau_tfob = tau_mdob + (1 - Q) tau_dfm``, both with the same ``omega_Q``. Since the
   discretized ``1 - Q`` equals ``1 - Q_d`` exactly (Tustin and ZOH are linear in the transfer

@@ -12,7 +12,7 @@ Velocity: ``omega[k] = (theta[k] - theta[k-1]) / dt_k`` (backward difference ove
 sample interval ``dt_k``, i.e. the mean velocity over the last interval, half a sample late),
 optionally followed by a first-order low-pass ``1/(tau_v s + 1)`` (Tustin). Quantization of
 theta by a step q gives white-ish velocity noise of variance ``2 q^2 / (12 dt^2)`` before the
-low-pass: the noise that limits omega_Q (TFOB-NOTES pitfall 6).
+low-pass: the noise that limits omega_Q (docs/tfob-notes.md, pitfall 6).
 """
 
 from __future__ import annotations

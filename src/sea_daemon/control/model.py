@@ -124,7 +124,7 @@ def h_ratio(motor_counts_per_turn: float, gear_ratio: float, spring_bits: int) -
     """Paper's error ratio H = output-side motor step / spring step = ``2^bits / (cpt N)`` [-].
 
     ``counts_per_turn`` is what the decoder really delivers: the paper's H = 2.621 needs 2000
-    (x1), with x4 quadrature (8000 counts) H = 0.655 (TFOB-NOTES pitfall 3).
+    (x1), with x4 quadrature (8000 counts) H = 0.655 (docs/tfob-notes.md, pitfall 3).
     """
     return motor_encoder_step(motor_counts_per_turn, gear_ratio) / spring_encoder_step(spring_bits)
 
@@ -234,7 +234,7 @@ def dfm_loop_discrete_poles(
 
     ``tau_m[k] = Kp e[k] + Kd (e[k] - e[k-1]) / dt`` with ``e = -K_s theta_s`` (reference zero),
     applied after ``delay_samples`` (0 or 1) samples. ``use_motor_side_inertia`` puts the raw
-    motor-side ``J_m, B_m`` into the output-side loop: the gear-ratio mistake of TFOB-NOTES
+    motor-side ``J_m, B_m`` into the output-side loop: the gear-ratio mistake of docs/tfob-notes.md
     pitfall 1, unstable at 1 and 5 kHz. Stable iff all poles are inside the unit circle.
     """
     import numpy as np  # design and analysis only: the loop process never imports numpy

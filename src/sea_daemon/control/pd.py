@@ -2,7 +2,7 @@
 
 ``tau_m = ff * tau_ref + Kp e + D + I``, ``e = tau_ref - tau_hat`` [Nm], output side.
 Feed-forward is ON by default: with plain PD and Kp = 1 the fixed-output loop has DC gain
-``Kp/(1+Kp)`` = 0.5 (TFOB-NOTES pitfall 2); with ``tau_ref`` fed forward it is 1.
+``Kp/(1+Kp)`` = 0.5 (docs/tfob-notes.md, pitfall 2); with ``tau_ref`` fed forward it is 1.
 
 Derivative: backward Euler of ``Kd s/(tau_d s + 1)``:
 ``D[k] = (tau_d D[k-1] + Kd (x[k] - x[k-1])) / (tau_d + dt)`` with ``x = e`` (paper) or

@@ -2,7 +2,7 @@
 
 (a) :func:`paper_condition_curves` evaluates both sides of the paper's eq. (opt) and of its
 simplified form (condition_simple) on a frequency grid (up to the Nyquist frequency of the loop
-if ``dt`` is given). Read literally these have no interior optimum (TFOB-NOTES pitfall 4): the
+if ``dt`` is given). Read literally these have no interior optimum (docs/tfob-notes.md, pitfall 4): the
 TFOB side is smallest at the lowest omega_Q and never below the DFM side, and the simplified
 first term equals K_s for every omega_Q. They are provided to reproduce and plot the paper.
 

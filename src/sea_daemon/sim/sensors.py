@@ -3,7 +3,7 @@
 Pure functions of the true state plus noise draws; the draws come from seeded numpy Generators
 served as plain floats in blocks (one numpy call per few thousand samples, not per sample).
 
-Mechanical error of the deformation measurement (TFOB-NOTES pitfall 5). The spring encoder reads::
+Mechanical error of the deformation measurement (docs/tfob-notes.md, pitfall 5). The spring encoder reads::
 
     theta_s_meas = tau_t / K_s + (mech_offset / K_s) tanh(tau_t / mech_offset_width) + noise + bias
 

@@ -19,6 +19,8 @@ sys.path.insert(0, str(ROOT / "tests" / "fuzz"))
 
 from fuzz_oracles import frame_bytes  # noqa: E402
 
+from sea_daemon.paths import DEFAULT_CONFIG  # noqa: E402
+from sea_daemon.paths import PROFILES as SHIPPED_PROFILES  # noqa: E402
 from sea_daemon.service.wire import OPS, encode_request  # noqa: E402
 
 
@@ -44,7 +46,7 @@ def frame_seeds() -> None:
 
 
 CONFIGS = {
-    "cpea": (ROOT / "config/cpea.yaml").read_text(),
+    "cpea": DEFAULT_CONFIG.read_text(),
     "empty": "",
     "sections": "loop: {rate_hz: 2000}\ncontrol: {estimator: kalman, omega_q_hz: 10}\n"
     "limits: {torque_max: 5.0, output_position_min: -1, output_position_max: 1}\n"
@@ -63,7 +65,7 @@ def config_seeds() -> None:
 
 
 PROFILES = {
-    "step6nm": (ROOT / "config/profiles/step6nm.yaml").read_text(),
+    "step6nm": (SHIPPED_PROFILES / "step6nm.yaml").read_text(),
     "every-segment": yaml.safe_dump(
         {
             "name": "all",
