@@ -14,16 +14,15 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rich.console import Console
-
 from sea_daemon import __version__, paths
 from sea_daemon.errors import ApiError, SeaError
+from sea_daemon.textout import LazyConsole
 
 if TYPE_CHECKING:  # the config module (and YAML) only for the commands that read a config
     from sea_daemon.config import Config
 
-console = Console(stderr=False)
-err_console = Console(stderr=True)
+console = LazyConsole(stderr=False)
+err_console = LazyConsole(stderr=True)
 
 #: The shipped config (package data), the default of every command that takes --config.
 DEFAULT_CONFIG = paths.DEFAULT_CONFIG
@@ -285,7 +284,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         TimeRemainingColumn(),
         TextColumn("{task.fields[live]}"),
     )
-    bar_ = Progress(*columns, console=err_console, transient=True, disable=args.json)
+    bar_ = Progress(*columns, console=err_console.rich, transient=True, disable=args.json)
     with _client(args) as c, bar_ as bar:
         task: Any = None
 
@@ -354,7 +353,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result, indent=1))
     else:
-        print_report(result, console)
+        print_report(result, console.rich)
         for path in result.get("plots", []):
             console.print(f"wrote {path}")
     return 0
