@@ -46,7 +46,7 @@ from sea_daemon.control.reference import (
     sine_segment,
 )
 from sea_daemon.errors import ConfigError
-from sea_daemon.service.telemetry import FIELD_INDEX
+from sea_daemon.telemetry_fields import FIELD_INDEX
 
 MAX_DURATION_S = 3600.0
 #: Most segment instances (segments x repeat) a profile may have.

@@ -620,7 +620,7 @@ def _figures(res: Results, out: Path) -> dict[str, str]:
 
     names["frf"] = _fig(out / "closed_loop_frf.png", frf, (7.0, 6.0))
 
-    from sea_daemon.control.tuning_plots import plot_paper_curves, plot_recommendation
+    from sea_daemon.tuning_plots import plot_paper_curves, plot_recommendation
 
     plot_paper_curves(tr["curves"], out / "paper_tuning_curves.png")
     names["curves"] = "paper_tuning_curves.png"

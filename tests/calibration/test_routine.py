@@ -22,7 +22,7 @@ from calib_helpers import (
 
 from sea_daemon.calibration.replay import replay
 from sea_daemon.calibration.routine import excitation_profile, plan_for
-from sea_daemon.calibration.store import apply_calibration, load_calibration
+from sea_daemon.calibration_store import apply_calibration, load_calibration
 from sea_daemon.config import Config, load_config
 from sea_daemon.control.reference import SegmentKind
 from sea_daemon.profiles import Segment

@@ -84,7 +84,7 @@ def test_a_python_object_tag_is_a_config_error_and_runs_nothing(tmp_path: Path, 
 
 
 def test_a_calibration_file_with_a_python_tag_is_refused(tmp_path: Path) -> None:
-    store = pytest.importorskip("sea_daemon.calibration.store")
+    store = pytest.importorskip("sea_daemon.calibration_store")
     marker = tmp_path / "pwned"
     path = tmp_path / "cal.yaml"
     path.write_text(_python_object_yaml(marker))

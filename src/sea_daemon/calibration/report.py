@@ -20,8 +20,8 @@ import numpy as np
 
 from sea_daemon.calibration import fit as fits
 from sea_daemon.calibration.routine import CalibrationResult, result_paths
-from sea_daemon.calibration.store import write_text_atomic
-from sea_daemon.control.tuning_plots import plot_paper_curves
+from sea_daemon.calibration_store import write_text_atomic
+from sea_daemon.tuning_plots import plot_paper_curves
 
 __all__ = ["render_markdown", "write_outputs", "write_plots"]
 

@@ -31,7 +31,7 @@ import numpy as np
 import sea_daemon
 from sea_daemon.calibration import fit as fits
 from sea_daemon.calibration.rig import MEASUREMENT_DELAY, CalibrationAbort, Columns, Rig
-from sea_daemon.calibration.store import Calibration, hardware_of, protocol_string
+from sea_daemon.calibration_store import Calibration, hardware_of, protocol_string
 from sea_daemon.config import Config
 from sea_daemon.control.law import make_law
 from sea_daemon.control.model import SeaModel, motor_encoder_step, spring_encoder_step

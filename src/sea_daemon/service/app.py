@@ -125,7 +125,7 @@ class Daemon:
         codec = codec_for(cfg)
         if cfg.calibration:
             # refuses a foreign or stale calibration (CalibrationError) unless forced
-            from sea_daemon.calibration.store import apply_calibration
+            from sea_daemon.calibration_store import apply_calibration
 
             force = self.force_calibration
             cfg, cal = apply_calibration(cfg, cfg.calibration, codec.protocol_version, force=force)

@@ -9,9 +9,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-from calib_helpers import COMMITTED, SIM_CONFIG, SOFT_RT
 
-from sea_daemon.calibration.store import (
+from sea_daemon.calibration_store import (
     Calibration,
     apply_calibration,
     check_calibration,
@@ -19,9 +18,14 @@ from sea_daemon.calibration.store import (
     load_calibration,
     write_text_atomic,
 )
-from sea_daemon.config import load_config
+from sea_daemon.config import SHARED_MACHINE_OVERRIDES, load_config
 from sea_daemon.errors import CalibrationError, ConfigError
+from sea_daemon.paths import SIM_CONFIG
 from sea_daemon.service.app import Daemon
+
+#: The example calibration the checkout tracks.
+COMMITTED = Path(__file__).resolve().parents[1] / "config" / "calibration" / "cpea-sim-01.yaml"
+SOFT_RT = dict(SHARED_MACHINE_OVERRIDES)
 
 PROTO = (1, 0)
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from sea_daemon.control.model import PAPER_MODEL
 from sea_daemon.control.tuning import paper_condition_curves, recommend_omega_q
-from sea_daemon.control.tuning_plots import plot_paper_curves, plot_recommendation
+from sea_daemon.tuning_plots import plot_paper_curves, plot_recommendation
 
 
 def test_plots_write_png(tmp_path: Path) -> None:
