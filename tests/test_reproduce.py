@@ -11,12 +11,12 @@ from typing import Any
 import numpy as np
 import pytest
 
+from sea_daemon.assembly import law_params
 from sea_daemon.config import load_config
 from sea_daemon.control.law import make_law
 from sea_daemon.paths import DEFAULT_CONFIG
 from sea_daemon.profiles import Profile, Segment
 from sea_daemon.reproduce import Results, Settings, _jsonable, run, tfob_offline, write_report
-from sea_daemon.service.engine import law_params
 from sea_daemon.service.lockstep import Lockstep
 
 CONFIG = str(DEFAULT_CONFIG)

@@ -252,18 +252,12 @@ def sine_fit(t: Array, ref: Array, y: Array, f: float) -> dict[str, Any]:
 
 def model_response(cfg: Config, meta: dict[str, Any], freqs: Array) -> npt.NDArray[np.complex128]:
     """The analytic closed loop tau_s / tau_ref (perfect estimate) at `freqs` [Hz]."""
-    from sea_daemon.control.model import SeaModel, closed_loop
+    from sea_daemon.assembly import model_from_config, time_constant_s
+    from sea_daemon.control.model import closed_loop
 
-    a, c = cfg.actuator, cfg.control
-    model = SeaModel(
-        J_m_motor=a.motor_inertia_motor,
-        B_m_motor=a.motor_damping_motor,
-        gear_ratio=a.gear_ratio,
-        K_s=a.spring_stiffness,
-        J_l=a.load_inertia,
-        B_l=a.load_damping,
-    )
-    tau_d = 1.0 / (2.0 * math.pi * c.derivative_filter_hz) if c.derivative_filter_hz > 0 else 0.0
+    c = cfg.control
+    model = model_from_config(cfg)
+    tau_d = time_constant_s(c.derivative_filter_hz)
     tf = closed_loop(
         model,
         float(meta.get("kp", c.kp)),

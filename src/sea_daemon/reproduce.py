@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
 
+from sea_daemon.assembly import law_params
 from sea_daemon.config import Config, load_config
 from sea_daemon.control.filters import FirstOrderCoeffs
 from sea_daemon.control.law import LawCoeffs, make_law
@@ -43,7 +44,7 @@ from sea_daemon.control.model import SeaModel, closed_loop, h_ratio
 from sea_daemon.control.tuning import paper_condition_curves, recommend_omega_q
 from sea_daemon.paths import DEFAULT_CONFIG
 from sea_daemon.profiles import Profile, Segment
-from sea_daemon.service.engine import Samples, law_params
+from sea_daemon.service.engine import Samples
 from sea_daemon.service.lockstep import Lockstep
 from sea_daemon.service.telemetry import FIELDS
 

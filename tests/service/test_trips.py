@@ -22,11 +22,11 @@ import can
 import pytest
 from trip_helpers import FlakyBus, TripRun
 
+from sea_daemon.canbus import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED
 from sea_daemon.control.safety import TripReason
 from sea_daemon.devices.actuator import Lifecycle
 from sea_daemon.protocol.messages import DriveState, Estop, EstopReason, FaultCode
 from sea_daemon.service import engine as engine_module
-from sea_daemon.service.engine import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED
 from sea_daemon.service.telemetry import FIELD_INDEX
 from sea_daemon.sim.faults import (
     DriveFault,

@@ -15,11 +15,11 @@ from typing import Any
 
 import numpy as np
 
+from sea_daemon.assembly import law_params, safety_limits
 from sea_daemon.bench.common import Mode, interleaved_best_us
 from sea_daemon.config import Config
 from sea_daemon.control.law import LawCoeffs, LawInputs, LawState, law_init, law_step, make_law
 from sea_daemon.control.safety import SafetyInputs, SafetyLimits, SafetyState, safety_init, safety_step
-from sea_daemon.service.engine import law_params, safety_limits
 
 
 def to_numpy_scalars(x: Any) -> Any:

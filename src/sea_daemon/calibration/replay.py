@@ -17,10 +17,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from sea_daemon.assembly import law_params
 from sea_daemon.config import Config
 from sea_daemon.control.filters import hz_to_rad_s
 from sea_daemon.control.law import LawInputs, law_init, law_step, make_law
-from sea_daemon.service.engine import law_params
 
 Array = NDArray[np.float64]
 

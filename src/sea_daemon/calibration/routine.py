@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 import sea_daemon
+from sea_daemon.assembly import model_from_config, time_constant_s
 from sea_daemon.calibration import fit as fits
 from sea_daemon.calibration.rig import MEASUREMENT_DELAY, CalibrationAbort, Columns, Rig
 from sea_daemon.calibration_store import Calibration, hardware_of, protocol_string
@@ -293,8 +294,8 @@ def kick_limit_hz(cfg: Config, model: SeaModel) -> float:
 
     Above it the slew limiter rectifies the kicks into a limit cycle of the TFOB-PD loop
     (`control.loop_analysis`); computed for the daemon's own law with the identified model."""
+    from sea_daemon.assembly import law_params
     from sea_daemon.control.loop_analysis import kick_limited_omega_q
-    from sea_daemon.service.engine import law_params
 
     params = dataclasses.replace(law_params(cfg), model=model)
     return kick_limited_omega_q(make_law(params)) / (2.0 * math.pi)
@@ -570,17 +571,10 @@ def _steps(
         "the control core's criterion on the identified model: the TFOB bandwidth whose predicted "
         "force-estimation error (offset through 1-Q plus encoder noise through Q) is smallest",
     )
-    model = SeaModel(
-        J_m_motor=motor.J_m.value,
-        B_m_motor=motor.B_m.value,
-        gear_ratio=a.gear_ratio,
-        K_s=spring.K_s.value,
-        J_l=a.load_inertia,
-        B_l=a.load_damping,
-    )
-    vel_tau = (
-        1.0 / (2.0 * math.pi * cfg.control.velocity_filter_hz) if cfg.control.velocity_filter_hz > 0 else 0.0
-    )
+    model = dataclasses.replace(
+        model_from_config(cfg), J_m_motor=motor.J_m.value, B_m_motor=motor.B_m.value, K_s=spring.K_s.value
+    )  # the identified actuator
+    vel_tau = time_constant_s(cfg.control.velocity_filter_hz)
     tuning_args: dict[str, Any] = {
         "dt": dt_s,
         "motor_counts_per_turn": float(a.motor_encoder_counts_per_turn),

@@ -30,6 +30,7 @@ from typing import NamedTuple
 from sea_daemon.control.records import fast_new
 
 __all__ = [
+    "DAMPABLE_TRIPS",
     "SafetyInputs",
     "SafetyLimits",
     "SafetyState",
@@ -62,6 +63,25 @@ class TripReason(IntEnum):
     LOOP_OVERRUNS = 60
     COMMAND_EXPIRED = 61
     ESTOP = 70
+
+
+#: Trips after which the drive and the motor encoder still work, so `drive.safe_state: damping`
+#: can brake the motor (tau = -gain * omega); every other trip (stale or stuck samples, drive
+#: fault, bus trouble, overruns, e-stop) disables, because a damping command could not be trusted
+DAMPABLE_TRIPS = frozenset(
+    {
+        TripReason.COMMAND_NOT_FINITE,
+        TripReason.TORQUE_COMMAND_LIMIT,
+        TripReason.TORQUE_SLEW_LIMIT,
+        TripReason.TORQUE_SATURATED_TOO_LONG,
+        TripReason.SPRING_DEFLECTION_LIMIT,
+        TripReason.MOTOR_VELOCITY_LIMIT,
+        TripReason.OUTPUT_POSITION_WINDOW,
+        TripReason.DFM_SENSOR_DISAGREE,
+        TripReason.ESTIMATE_SENSOR_DISAGREE,
+        TripReason.COMMAND_EXPIRED,
+    }
+)
 
 
 @dataclass(frozen=True, slots=True)

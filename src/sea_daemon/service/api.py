@@ -41,6 +41,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from sea_daemon.assembly import ESTIMATORS
 from sea_daemon.config import Config, ControlConfig
 from sea_daemon.control.law import Estimator, make_law
 from sea_daemon.control.safety import TripReason
@@ -52,7 +53,7 @@ from sea_daemon.protocol.messages import DriveState, fault_name, fault_text
 from sea_daemon.runtime.loop import Distribution, FixedRateLoop
 from sea_daemon.runtime.rt import set_timer_slack
 from sea_daemon.service import wire
-from sea_daemon.service.engine import ESTIMATORS, LIFECYCLE_INDEX
+from sea_daemon.service.engine import LIFECYCLE_INDEX
 from sea_daemon.service.link import LoopLink, LoopRequest
 from sea_daemon.service.recorder import Recorder, run_directory
 from sea_daemon.service.sockpath import claim_socket_path, default_socket_path

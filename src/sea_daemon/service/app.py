@@ -36,6 +36,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+from sea_daemon.assembly import law_params
 from sea_daemon.config import Config, to_mapping
 from sea_daemon.control.law import make_law
 from sea_daemon.devices.actuator import Lifecycle
@@ -43,7 +44,7 @@ from sea_daemon.errors import DeviceError, SeaError
 from sea_daemon.runtime.host import HostTiming, LimitsInForce, start_stall_probe, timing_limits
 from sea_daemon.runtime.loop import FixedRateLoop
 from sea_daemon.service.api import ApiServer
-from sea_daemon.service.engine import Engine, law_params
+from sea_daemon.service.engine import Engine
 from sea_daemon.service.link import LoopFailed, LoopLink
 from sea_daemon.service.loop_process import LoopSetup, codec_for, run_loop
 from sea_daemon.service.shm import layout, make_buffer

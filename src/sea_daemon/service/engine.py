@@ -19,27 +19,22 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
+from sea_daemon.assembly import law_params, safety_limits
 from sea_daemon.canbus import CanBus
 from sea_daemon.config import Config
-from sea_daemon.control.estimators import DfmParams
-from sea_daemon.control.filters import Discretization, hz_to_rad_s
 from sea_daemon.control.law import (
-    Estimator,
     LawCoeffs,
     LawInputs,
     LawOutput,
-    LawParams,
     LawState,
     law_init,
     law_step,
     make_law,
 )
-from sea_daemon.control.model import SeaModel
-from sea_daemon.control.pd import PdParams
 from sea_daemon.control.reference import Player, ReferencePlan
 from sea_daemon.control.safety import (
+    DAMPABLE_TRIPS,
     SafetyInputs,
-    SafetyLimits,
     SafetyState,
     TripReason,
     clear,
@@ -56,97 +51,14 @@ from sea_daemon.service.telemetry import TelemetryRing
 
 log = logging.getLogger(__name__)
 
-ESTIMATORS = {"dfm": Estimator.DFM, "tfob": Estimator.TFOB, "kalman": Estimator.KALMAN}
 LIFECYCLE_INDEX = {state: i for i, state in enumerate(Lifecycle)}
 # what the cycle compares against, as module names: an enum member looked up on its class (or
 # hashed as a dict key) costs about 0.17 us in CPython 3.11, a dozen times per cycle
 _ACTIVE, _ACTIVATING = Lifecycle.ACTIVE, Lifecycle.ACTIVATING
 _DRIVE_FAULT = int(DriveState.FAULT)
 MAX_REQUESTS_PER_CYCLE = 16
-#: Error classes in the id of a SocketCAN error frame (linux/can/error.h).
-CAN_ERR_BUSOFF = 0x040
-CAN_ERR_RESTARTED = 0x100
 #: How long a DRIVE_FAULT clear waits for the drive to leave FAULT after the ClearFault pulse [s].
 DRIVE_CLEAR_WAIT_S = 0.2
-# trips after which the drive and the motor encoder still work, so `drive.safe_state: damping`
-# can brake the motor (tau = -gain * omega); every other trip (stale or stuck samples, drive
-# fault, bus trouble, overruns, e-stop) disables, because a damping command could not be trusted
-DAMPABLE_TRIPS = frozenset(
-    {
-        TripReason.COMMAND_NOT_FINITE,
-        TripReason.TORQUE_COMMAND_LIMIT,
-        TripReason.TORQUE_SLEW_LIMIT,
-        TripReason.TORQUE_SATURATED_TOO_LONG,
-        TripReason.SPRING_DEFLECTION_LIMIT,
-        TripReason.MOTOR_VELOCITY_LIMIT,
-        TripReason.OUTPUT_POSITION_WINDOW,
-        TripReason.DFM_SENSOR_DISAGREE,
-        TripReason.ESTIMATE_SENSOR_DISAGREE,
-        TripReason.COMMAND_EXPIRED,
-    }
-)
-
-
-def law_params(cfg: Config, rate_hz: float | None = None) -> LawParams:
-    """Map the config onto the control law's parameters (all output side)."""
-    a, c, lim = cfg.actuator, cfg.control, cfg.limits
-    model = SeaModel(
-        J_m_motor=a.motor_inertia_motor,
-        B_m_motor=a.motor_damping_motor,
-        gear_ratio=a.gear_ratio,
-        K_s=a.spring_stiffness,
-        J_l=a.load_inertia,
-        B_l=a.load_damping,
-    )
-    tau_d = 1.0 / hz_to_rad_s(c.derivative_filter_hz) if c.derivative_filter_hz > 0 else 0.0
-    vel_tau = 1.0 / hz_to_rad_s(c.velocity_filter_hz) if c.velocity_filter_hz > 0 else 0.0
-    return LawParams(
-        model=model,
-        dt=1.0 / (rate_hz or cfg.loop.rate_hz),
-        estimator=ESTIMATORS[c.estimator],
-        omega_q=hz_to_rad_s(c.omega_q_hz),
-        discretization=Discretization(c.q_discretization),
-        pd=PdParams(
-            kp=c.kp,
-            kd=c.kd,
-            tau_d=tau_d,
-            ki=c.ki,
-            tau_max=lim.torque_max,
-            feedforward=c.feedforward,
-        ),
-        velocity_tau=vel_tau,
-        dfm=DfmParams(K_s=a.spring_stiffness, offset=c.dfm_offset),
-        motor_counts_per_turn=float(a.motor_encoder_counts_per_turn),
-        spring_bits=a.spring_encoder_bits,
-        slew_rate=lim.torque_slew,
-        feedback_delay=1,  # the samples of cycle n's SYNC are read in cycle n+1
-    )
-
-
-#: The supervisor's command checks sit this far above the law's own saturation and slew
-#: limit, so they catch a law that misbehaves rather than every saturated cycle.
-SUPERVISOR_MARGIN = 1.1
-
-
-def safety_limits(cfg: Config, rate_hz: float) -> SafetyLimits:
-    """Map the config's limits onto the supervisor's (ages: drive, spring, torque sensor)."""
-    lim = cfg.limits
-    return SafetyLimits(
-        dt=1.0 / rate_hz,
-        tau_cmd_max=lim.torque_max * SUPERVISOR_MARGIN,
-        slew_max=lim.torque_slew * SUPERVISOR_MARGIN,
-        theta_s_max=lim.deflection_max,
-        omega_max=lim.motor_velocity_max_motor / cfg.actuator.gear_ratio,
-        theta_out_min=lim.output_position_min,
-        theta_out_max=lim.output_position_max,
-        current_max=lim.drive_current_max,
-        age_max=(lim.sample_age_max,) * 3,
-        seq_stuck_cycles=lim.stuck_counter_cycles,
-        dfm_sensor_max=lim.sensor_disagreement_max,
-        estimate_sensor_max=lim.sensor_disagreement_max,
-        overrun_max=lim.overrun_consecutive_max,
-        command_timeout=math.inf,
-    )
 
 
 @dataclass(slots=True)
@@ -422,7 +334,7 @@ class Engine:
             error_frames = act.counters.error_frames
             act.ingest(frames, now)
             if act.counters.error_frames != error_frames:
-                self._on_error_frames(frames, now)
+                self._follow_bus_state(now)
         return frames
 
     def _reference(self, now: float) -> tuple[float, int]:
@@ -457,18 +369,15 @@ class Engine:
 
     # -- state changes (called inside the cycle) -------------------------------------------------
 
-    def _on_error_frames(self, frames: list[Any], now: float) -> None:
-        """Bus-off from the controller's error frames (SocketCAN): latched as BUS_OFF by the
-        supervisor; a "restarted" error frame means the controller is back on the bus."""
-        for f in frames:
-            if not f.is_error_frame:
-                continue
-            if f.arbitration_id & CAN_ERR_BUSOFF and not self.bus_off:
-                self.bus_off = True
-                self._event(now, "CAN controller is bus-off")
-            elif f.arbitration_id & CAN_ERR_RESTARTED and self.bus_off:
-                self.bus_off = False
-                self._event(now, "CAN controller restarted after bus-off")
+    def _follow_bus_state(self, now: float) -> None:
+        """Bus-off as the bus read it from the controller's error frames (`CanBus`, the one
+        reader of them): latched as BUS_OFF by the supervisor, an event each way."""
+        bus_off = self.bus.bus_off
+        if bus_off != self.bus_off:
+            self.bus_off = bus_off
+            self._event(
+                now, "CAN controller is bus-off" if bus_off else "CAN controller restarted after bus-off"
+            )
 
     def _event(self, now: float, text: str, level: int = logging.INFO) -> None:
         log.log(level, "%s", text)

@@ -69,8 +69,8 @@ class Lockstep:
         import mmap
         import socket
 
+        from sea_daemon.assembly import law_params
         from sea_daemon.control.law import make_law
-        from sea_daemon.service.engine import law_params
         from sea_daemon.service.link import LoopLink
         from sea_daemon.service.loop_process import LoopHost
         from sea_daemon.service.shm import layout

@@ -137,7 +137,6 @@ class LoopHost:
         e.lateness = stats.last_lateness
         e.work = stats.last_work
         e.consecutive_overruns = stats.consecutive_overruns
-        e.bus_off = e.bus.bus_off  # from error frames drained in the previous cycle
         e.cycle(now, period)
         if e.event_count != self._events_sent:
             fresh = min(e.event_count - self._events_sent, len(e.events))
