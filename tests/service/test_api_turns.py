@@ -3,6 +3,7 @@ a busy turn, and a fresh connection's first request is read in the turn that acc
 
 from __future__ import annotations
 
+import json
 import socket
 from collections.abc import Iterator
 from pathlib import Path
@@ -25,13 +26,13 @@ def server(tmp_path: Path) -> Iterator[tuple[ApiServer, list[str]]]:
     ls = Lockstep(cfg)
     api = ApiServer(ls.attach_service(), cfg, str(tmp_path / "sea.sock"))
     ops: list[str] = []
-    dispatch = api._dispatch
+    handle = api.handle_line
 
-    def recording(op: str, args: dict[str, Any], client: Any) -> Any:
-        ops.append(op)
-        return dispatch(op, args, client)
+    def recording(line: bytes, client: Any = None) -> bytes:
+        ops.append(json.loads(line)["op"])
+        return handle(line, client)
 
-    api._dispatch = recording  # type: ignore[method-assign]
+    api.handle_line = recording  # type: ignore[method-assign]
     try:
         yield api, ops
     finally:
@@ -48,7 +49,7 @@ def _connect(api: ApiServer) -> socket.socket:
 def _turns(api: ApiServer, n: int) -> None:
     busy: list[Any] = []
     for _ in range(n):
-        busy = api._turn(busy)
+        busy = api.turn(busy)
 
 
 def test_an_estop_sent_during_a_busy_turn_is_answered_before_the_rest_of_it(
@@ -59,14 +60,14 @@ def test_an_estop_sent_during_a_busy_turn_is_answered_before_the_rest_of_it(
     try:
         _turns(api, 1)  # both accepted
         flood.sendall(PING * 20)  # one client's twenty requests: one long turn
-        dispatch = api._dispatch
+        handle = api.handle_line
 
-        def estop_arrives_mid_turn(op: str, args: dict[str, Any], client: Any) -> Any:
-            if op == "ping" and "ping" not in ops:
+        def estop_arrives_mid_turn(line: bytes, client: Any = None) -> bytes:
+            if b'"ping"' in line and "ping" not in ops:
                 stopper.sendall(ESTOP)  # sent while the server works on the first ping
-            return dispatch(op, args, client)
+            return handle(line, client)
 
-        api._dispatch = estop_arrives_mid_turn  # type: ignore[method-assign]
+        api.handle_line = estop_arrives_mid_turn  # type: ignore[method-assign]
         _turns(api, 1)
         assert "estop" in ops, ops
         assert ops.index("estop") == 1, ops  # right after the ping being answered when it came
@@ -120,8 +121,7 @@ def test_connections_whose_peer_is_gone_do_not_hold_slots_against_a_new_one(
         s.close()  # gone: only the server's unread ends remain
     newcomer = _connect(api)
     try:
-        assert api._listener is not None
-        api._accept(api._listener, "unix")  # before any turn reads the hang-ups
+        api.accept_pending()  # before any turn reads the hang-ups
         assert len(api.clients) == 1
         (client,) = api.clients.values()
         assert not client.limited
@@ -142,8 +142,7 @@ def test_a_half_closed_client_keeps_its_slot_and_gets_its_answer(
         half.sendall(PING)
         half.shutdown(socket.SHUT_WR)
         extra = _connect(api)
-        assert api._listener is not None
-        api._accept(api._listener, "unix")
+        api.accept_pending()
         assert len(api.clients) == cap + 1  # nobody reaped; the extra one is limited
         _turns(api, 2)
         half.settimeout(5.0)

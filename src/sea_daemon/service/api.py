@@ -338,14 +338,16 @@ class ApiServer:
             set_timer_slack(GIVE_WAY_TIMER_SLACK_NS)  # give_way sleeps to a cycle's end
         while not self._stop.is_set():
             try:
-                busy = self._turn(busy)
+                busy = self.turn(busy)
             except Exception:
                 log.exception("API: internal error in the server loop")
                 time.sleep(0.01)
                 busy = []
 
-    def _turn(self, busy: list[Client]) -> list[Client]:
-        """One turn: socket events, left-over lines, answers from the loop, telemetry."""
+    def turn(self, busy: list[Client]) -> list[Client]:
+        """One turn of the server (`serve` runs them back to back; a test may step them): socket
+        events, left-over lines of the `busy` clients, answers from the loop, telemetry; returns
+        the clients with lines left for the next turn."""
         events = self.selector.select(timeout=0.0 if busy else self._idle_wait())
         # an e-stop is answered before any other client's work of this turn
         events.sort(key=lambda ev: not _asks_estop(ev[0].data))
@@ -386,6 +388,13 @@ class ApiServer:
         longer otherwise (the loop's answers and every client wake the selector themselves;
         this only paces heartbeats and timeouts, and an idle service costs little CPU)."""
         return TELEMETRY_PUSH_S if any(c.cursor for c in self.clients.values()) else IDLE_WAIT_S
+
+    def accept_pending(self) -> None:
+        """Let in every connection waiting on the listeners now, and read what they sent."""
+        if self._listener is not None:
+            self._accept(self._listener, "unix")
+        if self._tcp is not None:
+            self._accept(self._tcp, "tcp")
 
     def _accept(self, listener: socket.socket, transport: str) -> None:
         """Let in every connection waiting (at most ACCEPTS_PER_TURN) and read what they sent
