@@ -58,18 +58,10 @@ class BusError(SeaError, OSError):
     exit_code = 74  # EX_IOERR
 
 
-class BusTimeoutError(BusError, TimeoutError):
-    """A bus operation did not complete within its timeout."""
-
-
 class DeviceError(SeaError, RuntimeError):
     """A board did not answer, answered wrongly, or reported a fault."""
 
     exit_code = 69  # EX_UNAVAILABLE
-
-
-class VersionMismatchError(DeviceError):
-    """A board speaks a protocol version the host does not support."""
 
 
 class ApiError(SeaError, ValueError):
@@ -82,3 +74,9 @@ class ApiError(SeaError, ValueError):
 
 class CalibrationError(SeaError, RuntimeError):
     """The calibration routine aborted or a calibration file was refused."""
+
+
+class FitError(SeaError, ValueError):
+    """The data cannot support a calibration fit (too short, no excitation, no convergence)."""
+
+    exit_code = 65  # EX_DATAERR: the recorded data, not the program, is at fault

@@ -30,6 +30,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import linalg, optimize, signal
 
+from sea_daemon.errors import FitError
+
 Array = NDArray[np.float64]
 
 __all__ = [
@@ -53,10 +55,6 @@ __all__ = [
     "spring_model",
     "tare",
 ]
-
-
-class FitError(ValueError):
-    """The data cannot support the fit (too short, no excitation, no convergence)."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -92,9 +92,6 @@ class Actuator:
         self._deadline = 0.0
         self._sync_counter = 0
         self._pending: list[Any] = []
-        self._node_of_id: dict[int, int] = {}
-        for fid in codec.known_ids():
-            self._node_of_id[fid] = fid & 0xF
         self._handlers: dict[int, Callable[[Any, float], None]] = {
             # the cyclic samples go straight to their board (one call less per frame)
             codec.frame_id_of("MOTOR_FB"): self.drive.on_feedback,
