@@ -22,6 +22,7 @@ from typing import Any, Literal, TypeVar, get_args, get_origin
 
 import yaml
 
+from sea_daemon import bounds
 from sea_daemon.errors import ConfigError
 
 T = TypeVar("T")
@@ -159,10 +160,10 @@ class ControlConfig:
     """Force estimator and controller settings (runtime-changeable within limits)."""
 
     estimator: Literal["dfm", "tfob", "kalman"] = spec("tfob", "feedback estimator")
-    omega_q_hz: float = spec(5.0, "Q-filter bandwidth of mDOB/TFOB", "Hz", lo=0.01, hi=200.0)
+    omega_q_hz: float = spec(5.0, "Q-filter bandwidth of mDOB/TFOB", "Hz", *bounds.OMEGA_Q_HZ)
     q_discretization: Literal["tustin", "zoh"] = spec("tustin", "discretization of Q(s)")
-    kp: float = spec(1.0, "proportional gain of C_f", "", lo=0.0, hi=50.0)
-    kd: float = spec(0.014, "derivative gain of C_f", "s", lo=0.0, hi=1.0)
+    kp: float = spec(1.0, "proportional gain of C_f", "", *bounds.KP)
+    kd: float = spec(0.014, "derivative gain of C_f", "s", *bounds.KD)
     ki: float = spec(0.0, "integral gain (0: none)", "1/s", lo=0.0, hi=1000.0)
     derivative_filter_hz: float = spec(
         0.0, "first-order filter on the D term (0: none)", "Hz", lo=0.0, hi=2000.0

@@ -17,6 +17,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from sea_daemon import bounds
 from sea_daemon.errors import ApiError
 
 VERSION = 1
@@ -57,11 +58,13 @@ OPS: dict[str, dict[str, Arg]] = {
     "wait_profile": {
         "timeout": Arg("num", lo=0.0, hi=3600.0, required=False, doc="answer after this long at most [s]")
     },
-    "set_estimator": {"estimator": Arg("str", choices=("dfm", "tfob", "kalman"))},
-    "set_omega_q": {"hz": Arg("num", lo=0.01, doc="Q-filter bandwidth [Hz]")},
+    "set_estimator": {"estimator": Arg("str", choices=bounds.ESTIMATOR_CHOICES)},
+    # the upper bound is checked by the server against the config schema's (the same
+    # sea_daemon.bounds), whose message names the setting and its unit
+    "set_omega_q": {"hz": Arg("num", lo=bounds.OMEGA_Q_HZ[0], doc="Q-filter bandwidth [Hz]")},
     "set_gains": {
-        "kp": Arg("num", required=False, lo=0.0, hi=50.0),
-        "kd": Arg("num", required=False, lo=0.0, hi=1.0),
+        "kp": Arg("num", required=False, lo=bounds.KP[0], hi=bounds.KP[1]),
+        "kd": Arg("num", required=False, lo=bounds.KD[0], hi=bounds.KD[1]),
     },
     "subscribe": {
         "rate_hz": Arg("num", lo=0.1, doc="telemetry rate [Hz], decimated from the loop"),
