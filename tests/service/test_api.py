@@ -530,7 +530,7 @@ def test_a_recording_whose_disk_fails_leaves_the_loop_running(daemon: Daemon, mo
 def test_tcp_is_loopback_only_and_needs_the_token(daemon: Daemon) -> None:
     assert daemon.api is not None
     port = daemon.api.tcp_port
-    assert daemon.api._tcp is not None and daemon.api._tcp.getsockname()[0] == "127.0.0.1"
+    assert daemon.api.tcp_address == ("127.0.0.1", port)
     with Client(tcp_port=port, token=TOKEN) as c:
         assert c.status()["api"]["tcp_port"] == port
     with socket.create_connection(("127.0.0.1", port), timeout=5) as s:  # no auth: refused

@@ -65,7 +65,7 @@ def test_child_simulator_controls_the_plant_and_goes_with_stop(tmp_path: Path) -
     daemon = Daemon(cfg, "loopback", channel, sim=True, sim_process=True, socket_path=str(tmp_path / "s"))
     daemon.start()
     try:
-        child = daemon._sim_child
+        child = daemon.sim_child
         assert child is not None and child.poll() is None
         assert daemon.interface == "sea_pipe" and peer_present(channel, 1)
         with Client(str(tmp_path / "s")) as c:
@@ -97,7 +97,7 @@ def test_child_gets_fifo_one_below_the_loop(tmp_path: Path) -> None:
     daemon.socket_path = str(tmp_path / "s")
     daemon.start()
     try:
-        child = daemon._sim_child
+        child = daemon.sim_child
         assert child is not None
         # the child applies its priority once its bus is open; give it a moment
         wait(lambda: os.sched_getscheduler(child.pid) == os.SCHED_FIFO)

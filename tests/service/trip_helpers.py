@@ -153,7 +153,7 @@ class TripRun:
         except ValueError as exc:
             return f"refused: {exc}"
         if result.startswith("clearing"):
-            while self.engine._drive_clear_until is not None:
+            while self.engine.clearing_drive_fault:
                 if before_tick is not None:
                     before_tick()
                 self.dut.tick()

@@ -389,6 +389,14 @@ class ApiServer:
         this only paces heartbeats and timeouts, and an idle service costs little CPU)."""
         return TELEMETRY_PUSH_S if any(c.cursor for c in self.clients.values()) else IDLE_WAIT_S
 
+    @property
+    def tcp_address(self) -> tuple[str, int] | None:
+        """Where the TCP listener is bound (host, port), or None without TCP."""
+        if self._tcp is None:
+            return None
+        host, port = self._tcp.getsockname()[:2]
+        return str(host), int(port)
+
     def accept_pending(self) -> None:
         """Let in every connection waiting on the listeners now, and read what they sent."""
         if self._listener is not None:

@@ -120,6 +120,11 @@ class Daemon:
         """The loop runs in a process of its own."""
         return self.cfg.loop.process if self.loop_process is None else self.loop_process
 
+    @property
+    def sim_child(self) -> subprocess.Popen[bytes] | None:
+        """The simulated SEA's child process (`sim_process`), or None."""
+        return self._sim_child
+
     def start(self) -> None:
         """Ordered start; raises a SeaError subclass (with its exit code) on failure."""
         cfg = self.cfg

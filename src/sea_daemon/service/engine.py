@@ -309,6 +309,11 @@ class Engine:
         )
         self.cycle_count += 1
 
+    @property
+    def clearing_drive_fault(self) -> bool:
+        """Whether a DRIVE_FAULT clear waits for the drive to leave FAULT (after the pulse)."""
+        return self._drive_clear_until is not None
+
     def _lifecycle_code(self, state: Lifecycle) -> int:
         """The telemetry's code of `state`, looked up only when it changed (hashing an enum
         member is a Python-level call)."""
