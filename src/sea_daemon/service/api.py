@@ -353,7 +353,6 @@ class ApiServer:
         events.sort(key=lambda ev: not _asks_estop(ev[0].data))
         for key, mask in events:
             self._give_way()
-            self._serve_estops()
             if key.data == "wake":
                 self._woken = False
                 with contextlib.suppress(BlockingIOError, OSError):
